@@ -42,6 +42,7 @@ setup(
         "mcap",
         "zstandard",
         "matplotlib",
+        "numba",
     ],
     extras_require={
         "test": ["wheel", "setuptools", "pytest", "pytest-timeout", "hypothesis", "rosbags", "mcap-ros2-support"],
