@@ -150,8 +150,17 @@ def run_size(label: str, args, domain_id: int) -> dict:
     arrivals: dict[int, float] = {}
     diagnostics: list[dict] = []
 
-    def on_labels(msg):
-        arrivals[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = time.time_ns()
+    published: dict[int, int] = {}
+    delivered: dict[int, int] = {}
+
+    def on_labels(msg, info):
+        # three clocks, all this machine's system clock: the node's publication of the labels (the DDS source
+        # timestamp, which the target is about), their arrival in this process's DDS reader, and the
+        # callback here (which also waits for this process's GIL and executor, shared with the camera thread)
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        arrivals[stamp] = time.time_ns()
+        published[stamp] = int(info["source_timestamp"])
+        delivered[stamp] = int(info["received_timestamp"])
 
     core_ms: dict[int, float] = {}
 
@@ -215,7 +224,9 @@ def run_size(label: str, args, domain_id: int) -> dict:
         stop.set()
         thread.join()
         answered = [s for s in sent if s in arrivals]
-        latencies = [(arrivals[s] - s) / 1e6 for s in answered]
+        latencies = [(published[s] - s) / 1e6 for s in answered]
+        to_receipt = [(delivered[s] - s) / 1e6 for s in answered]
+        to_callback = [(arrivals[s] - s) / 1e6 for s in answered]
         window = args.seconds
         core = [core_ms[s] for s in answered if s in core_ms]
         result.update({
@@ -225,6 +236,10 @@ def run_size(label: str, args, domain_id: int) -> dict:
             "dropped": len(sent) - len(answered),
             "latency_median_ms": _percentile(latencies, 50),
             "latency_p99_ms": _percentile(latencies, 99),
+            "receipt_median_ms": _percentile(to_receipt, 50),
+            "receipt_p99_ms": _percentile(to_receipt, 99),
+            "callback_median_ms": _percentile(to_callback, 50),
+            "callback_p99_ms": _percentile(to_callback, 99),
             "node_processing_median_ms": float(diagnostics[-1].get("processing_median_ms", "nan"))
             if diagnostics else float("nan"),
             "core_median_ms": _percentile(core, 50),
@@ -286,7 +301,8 @@ def main(argv=None) -> dict:
     apply_local_dds(domain_id)
     rows = [run_size(label.strip(), args, domain_id) for label in args.sizes.split(",") if label.strip()]
     header = (f"{'size':>10} {'sent':>5} {'recv':>5} {'rate Hz':>8} {'dropped':>7} {'lat med ms':>10} "
-              f"{'lat p99 ms':>10} {'node ms':>8} {'core ms':>8} {'load':>5}  target")
+              f"{'lat p99 ms':>10} {'rcpt med/p99':>13} {'cb med/p99':>12} {'node ms':>8} {'core ms':>8} "
+              f"{'load':>5}  target")
     what = "BASELINE relay (no detection)" if args.baseline else f"detection_node, {args.profile}"
     print(f"{what}: qos {args.qos} depth {args.qos_depth}, {RATE_HZ:g} Hz {args.publisher_qos} publisher, "
           "shared-memory DDS")
@@ -294,8 +310,13 @@ def main(argv=None) -> dict:
     for r in rows:
         verdict = "" if "meets_target" not in r else ("met" if r["meets_target"] else "NOT met") + f" ({r['target']})"
         print(f"{r['size']:>10} {r['sent']:>5} {r['received']:>5} {r['received_hz']:>8.1f} {r['dropped']:>7} "
-              f"{r['latency_median_ms']:>10.1f} {r['latency_p99_ms']:>10.1f} {r['node_processing_median_ms']:>8.1f} "
+              f"{r['latency_median_ms']:>10.1f} {r['latency_p99_ms']:>10.1f} "
+              f"{r['receipt_median_ms']:>6.1f}/{r['receipt_p99_ms']:<6.1f} {r['callback_median_ms']:>5.1f}/"
+              f"{r['callback_p99_ms']:<6.1f} {r['node_processing_median_ms']:>8.1f} "
               f"{r['core_median_ms']:>8.1f} {r['load_average']:>5.1f}  {verdict}")
+    print("lat: image stamp to the node's publication of its labels (their DDS source timestamp; the target); "
+          "rcpt: to their arrival in this process's DDS reader; cb: to the callback here (also waits for this "
+          "process's GIL and executor, shared with the 30 Hz camera thread)")
     print("node ms: the node's time per frame, receipt to publication (median, its /diagnostics); core ms: "
           "Detector.process alone (median, ~/frame_stats); load: the machine's 1-minute load average (2 cores)")
     summary = {"benchmark": "throughput", "baseline": bool(args.baseline), "rate_hz": RATE_HZ,
