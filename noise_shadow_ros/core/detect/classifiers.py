@@ -155,6 +155,31 @@ class FixedThreshold(ShadowClassifier):
 
 
 # ----------------------------------------------------------------------------------------------------- 5.1-5.6
+def noise_limited_lines(illuminant: Any, lines: Any = "interpolated") -> Any:
+    """The calibration lines of the noise-limited method (5.5-5.6).
+
+    ``"chart"``: the profile's chart lines (19). ``"interpolated"``: the chart lines plus the profile's
+    number of Delaunay rounds (``illuminant.interpolation["levels"]``, default 2: 19 -> 131 lines) made in
+    x/y band-ratio space, as the thesis did (5.6); the profile's own ``interpolated`` set when it says it
+    was made in x/y, or when the profile has no chart lines. A ShadowLines-like object is used as it is.
+    """
+    if isinstance(lines, str) and lines == "interpolated":
+        interpolation = getattr(illuminant, "interpolation", None) or {}
+        chart = getattr(illuminant, "lines", None)
+        if chart is not None and interpolation.get("space", "lbr") != "xy":
+            from noise_shadow_ros.core.illuminant.interpolate import interpolate_lines
+            from noise_shadow_ros.core.illuminant.lines import CalibrationLines
+
+            chart = select_lines(illuminant, "chart")
+            lit = np.asarray(chart.lit, dtype=np.float64)
+            if len(lit) >= 3:  # fewer cannot be triangulated: the profile's set is then the chart's
+                names = list(getattr(chart, "names", None) or [f"line{i}" for i in range(len(lit))])
+                chart = CalibrationLines(names, np.asarray(chart.ambient, dtype=np.float64), lit)
+                levels = int(interpolation.get("levels", 2))
+                return select_lines(None, interpolate_lines(chart, levels=levels, space="xy"))
+    return select_lines(illuminant, lines)
+
+
 class NoiseLimited(ShadowClassifier):
     """The thesis's noise-limited shadow classifier (5.3-5.4 with the lines of 5.6).
 
@@ -164,13 +189,20 @@ class NoiseLimited(ShadowClassifier):
     that line, taken at the reference pixel's ``P_G``, and it is darker than the reference. The regions of
     all lines are look-up tables (:mod:`.regions`, figure 5.3), built once per confidence level and cached.
     ``lines="chart"`` gives the 19-line variant (5.5), ``"interpolated"`` the 131-line one (5.6).
+
+    The 131 lines are the thesis's: two rounds of Delaunay interpolation of the chart lines' ``n = 1``
+    points *in x/y space* (5.6 triangulates the points of figure 5.1 and averages angles and lengths there),
+    made here from the profile's chart lines (:func:`noise_limited_lines`). A profile's own
+    ``interpolated`` set is used as it is only when it was made in x/y space; its default, LBR space, suits
+    the fixed-threshold method's LBR distance (4.18), and missed off-chart surfaces' lines by up to 4x more
+    in x/y (measured on the ``shadows`` scenes: 1.01 sigma against 0.27 sigma at the umbra end).
     """
 
     name = "noise_limited"
 
     def __init__(self, noise, illuminant, lines="interpolated", reference_frames=1, **region_options):
         super().__init__(noise, illuminant, lines, reference_frames)
-        self.lines = select_lines(illuminant, lines)
+        self.lines = noise_limited_lines(illuminant, lines)
         self.region_options = region_options
         self._regions: dict[float, NoiseLimitedRegions] = {}
 
@@ -201,16 +233,16 @@ class NoiseLimited(ShadowClassifier):
     def _packed(self, state, regions: NoiseLimitedRegions) -> np.ndarray:
         key = regions.confidence
         if key not in state["packed"]:
-            line = state["line"]
+            slot = regions.slot(state["line"], state["green"])  # the line's table in the reference's tier
             g = regions.grid + 2
-            sx = regions.scale[line, 0]
-            sy = regions.scale[line, 1]
-            pack = np.zeros((len(line), 8), dtype=np.float64)  # pixel-major, 32 bytes a pixel
+            sx = regions.scale[slot, 0]
+            sy = regions.scale[slot, 1]
+            pack = np.zeros((len(slot), 8), dtype=np.float64)  # pixel-major, 32 bytes a pixel
             pack[:, 0] = sx
-            pack[:, 1] = (state["xy"][:, 0] + regions.low[line, 0]) * sx - 1.5  # floor(u + .5) + 1 (border)
+            pack[:, 1] = (state["xy"][:, 0] + regions.low[slot, 0]) * sx - 1.5  # floor(u + .5) + 1 (border)
             pack[:, 2] = sy
-            pack[:, 3] = (state["xy"][:, 1] + regions.low[line, 1]) * sy - 1.5
-            pack[:, 4] = line.astype(np.float64) * g * g
+            pack[:, 3] = (state["xy"][:, 1] + regions.low[slot, 1]) * sy - 1.5
+            pack[:, 4] = slot  # table slot (an exact float32 integer; times the table size when used)
             pack[:, 5] = regions.level_index(state["green"])
             pack[:, 6] = state["intensity"]
             state["packed"] = {key: pack.astype(np.float32)}  # one confidence at a time
@@ -236,7 +268,7 @@ class NoiseLimited(ShadowClassifier):
         g = regions.grid + 1
         col = np.clip(red * inv * p[0] - p[1], 0, g).astype(np.int32)
         row = np.clip(blue * inv * p[2] - p[3], 0, g).astype(np.int32)
-        flat = p[4].astype(np.int32) + row * (g + 1) + col
+        flat = p[4].astype(np.int32) * np.int32((g + 1) * (g + 1)) + row * (g + 1) + col
         inside = np.take(table, flat) >= p[5]
         darker = (red + green + blue) < p[6]
         return inside & darker
