@@ -142,17 +142,32 @@ def change_test(state: ChangeReference, comparison: np.ndarray, confidence: floa
 
 
 def changed_indices(state: ChangeReference, comparison: np.ndarray, confidence: float,
-                    statistic: str = "chi_square", *, max_candidates: float = 0.2) -> np.ndarray:
-    """Flat indices of the changed pixels: the same decision as :func:`change_test`, faster on integer images.
+                    statistic: str = "chi_square", *, max_candidates: float = 0.2, valid: np.ndarray | None = None,
+                    backend: str = "numpy") -> np.ndarray:
+    """Flat indices (ascending, int64) of the changed pixels: the same decision as :func:`change_test`,
+    faster on integer images.
 
     For ``uint8``/``uint16`` comparisons one ``cv2.inRange`` against per-pixel integer bounds settles most
     pixels: ``"any_channel"`` exactly (outside the ``k``-sigma cube = changed); ``"chi_square"`` for the pixels
     inside the cube of half-width ``sqrt(q / 3)`` sigma (surely ``D^2 <= q``), and ``D^2`` is computed only for
     the others -- unless they exceed ``max_candidates`` of the frame (low confidence), when the whole frame is
-    computed instead.
+    computed instead. ``valid`` (bool (H, W), optional) keeps only decidable pixels. ``backend="numba"``
+    makes the same decisions in one compiled pass (:func:`.kernels.changed_outside`); ``"numpy"`` is the
+    reference implementation.
     """
     if statistic not in CHANGE_TESTS:
         raise ValueError(f"change test must be one of {sorted(CHANGE_TESTS)}, got {statistic!r}")
+    if backend == "numba":
+        return _changed_indices_numba(state, comparison, confidence, statistic, max_candidates, valid)
+    if backend != "numpy":
+        raise ValueError(f"backend must be 'numba' or 'numpy', got {backend!r}")
+    index = _changed_indices_numpy(state, comparison, confidence, statistic, max_candidates)
+    if valid is not None:
+        index = index[np.asarray(valid, dtype=bool).reshape(-1)[index]]
+    return index
+
+
+def _changed_indices_numpy(state, comparison, confidence, statistic, max_candidates):
     if comparison.dtype in (np.uint8, np.uint16) and comparison.shape == state.reference.shape:
         if statistic == "any_channel":
             low, high = state.cube(confidence, comparison.dtype)
@@ -175,3 +190,41 @@ def changed_indices(state: ChangeReference, comparison: np.ndarray, confidence: 
             d2 = z[:, 0] + z[:, 1] + z[:, 2]
             return candidates[d2 > np.float32(bound)]
     return np.flatnonzero(change_test(state, comparison, confidence, statistic))
+
+
+def _changed_indices_numba(state, comparison, confidence, statistic, max_candidates, valid):
+    from . import kernels
+
+    if comparison.shape != state.reference.shape:
+        raise ValueError(
+            f"comparison image shape {comparison.shape} differs from the reference's {state.reference.shape}"
+        )
+    pixels = comparison.shape[0] * comparison.shape[1]
+    if comparison.dtype not in (np.uint8, np.uint16, np.float32):
+        comparison = comparison.astype(np.float32)  # as the reference code computes it
+    flat = np.ascontiguousarray(comparison).reshape(-1, 3)
+    reference = state.reference.reshape(-1, 3)
+    inverse_sigma = state.inverse_sigma.reshape(-1, 3)
+    valid_flat = _NO_MASK if valid is None else np.ascontiguousarray(valid, dtype=bool).reshape(-1)
+    out = np.empty(pixels, dtype=np.int64)
+    chi_square = statistic == "chi_square"
+    bound = np.float32(chi_square_bound(confidence, 3) if chi_square else confidence)
+    if comparison.dtype != np.float32:
+        if not chi_square:
+            low, high = state.cube(confidence, comparison.dtype)
+            inside = cv2.inRange(comparison, low, high).reshape(-1)
+            count, _ = kernels.changed_outside(inside, flat, state.rows(), bound, False, valid_flat, out)
+            return out[:count]
+        half_width = np.sqrt(chi_square_bound(confidence, 3) / 3.0)
+        expected = 1.0 - math.erf(half_width / math.sqrt(2.0)) ** 3
+        if expected <= max_candidates:
+            low, high = state.cube(half_width, comparison.dtype)
+            inside = cv2.inRange(comparison, low, high).reshape(-1)
+            count, outside = kernels.changed_outside(inside, flat, state.rows(), bound, True, valid_flat, out)
+            if outside <= max_candidates * pixels:
+                return out[:count]
+    count = kernels.changed_full(flat, reference, inverse_sigma, bound, chi_square, valid_flat, out)
+    return out[:count]
+
+
+_NO_MASK = np.zeros(0, dtype=bool)

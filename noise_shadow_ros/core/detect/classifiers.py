@@ -426,9 +426,10 @@ class ShadowLikelihood(ShadowClassifier):
     name = "shadow_likelihood"
 
     def __init__(self, noise, illuminant, lines="interpolated", reference_frames=1, *, iterations: int = 1,
-                 offset_sigma: Any = None, demosaic_mixing: bool = True):
+                 offset_sigma: Any = None, demosaic_mixing: bool = True, backend: str = "numpy"):
         super().__init__(noise, illuminant, lines, reference_frames)
         self.demosaic_mixing = bool(demosaic_mixing)
+        self.backend = backend
         self.offset_sigma = np.zeros(3) if offset_sigma is None else np.broadcast_to(
             np.asarray(offset_sigma, dtype=np.float64), (3,)).copy()
         model = getattr(illuminant, "model", None)
@@ -494,12 +495,16 @@ class ShadowLikelihood(ShadowClassifier):
             return out
         bound = np.float32(self.bound(confidence))
         mixing = self.demosaic_mixing
-        share = np.zeros(index.size, dtype=np.float32) if mixing else None
-        darker_all = np.zeros(index.size, dtype=bool) if mixing else None
-        flat = comparison.reshape(-1, 3)
         intensity = state.get("intensity")
         if intensity is None:  # a state prepared before "intensity" existed
             intensity = state["intensity"] = state["pack"][:, 15] + np.float32(np.sum(self.noise.offset))
+        if self.backend == "numba":
+            return self._classify_numba(state, comparison, index, bound, confidence)
+        if self.backend != "numpy":
+            raise ValueError(f"backend must be 'numba' or 'numpy', got {self.backend!r}")
+        share = np.zeros(index.size, dtype=np.float32) if mixing else None
+        darker_all = np.zeros(index.size, dtype=bool) if mixing else None
+        flat = comparison.reshape(-1, 3)
         for start in range(0, index.size, _CHUNK):  # chunks keep the working arrays in cache
             part = index[start:start + _CHUNK]
             raw = np.take(flat, part, axis=0).astype(np.float32, copy=False)
@@ -524,6 +529,21 @@ class ShadowLikelihood(ShadowClassifier):
             retry = np.flatnonzero(~out & darker_all)
             if retry.size:
                 out[retry] = self._mixing_retest(state, comparison, index, share, out, retry, bound, confidence)
+        return out
+
+    def _classify_numba(self, state, comparison, index, bound, confidence):
+        """:meth:`classify` in one compiled pass (:func:`.kernels.shadow_likelihood_classify`): the same
+        decisions, float32 operations in the reference code's order."""
+        from .kernels import shadow_likelihood_classify
+
+        if comparison.dtype not in (np.uint8, np.uint16, np.float32):
+            comparison = comparison.astype(np.float32)  # what the reference code's gather does
+        h, w = comparison.shape[:2]
+        out = np.empty(index.size, dtype=bool)
+        shadow_likelihood_classify(np.ascontiguousarray(comparison).reshape(-1, 3),
+                                   np.ascontiguousarray(index, dtype=np.int64), state["pack"],
+                                   self.noise.offset.astype(np.float32), bound, max(0, self.iterations),
+                                   self.demosaic_mixing, np.float32(confidence), w, h, out)
         return out
 
     def _mixing_retest(self, state, comparison, index, share, accepted, retry, bound, confidence):

@@ -20,6 +20,7 @@ from .common import (
     confidence_probability,
     offset_pattern_sigma,
 )
+from .kernels import resolve_backend, scatter_outputs, warm_up
 from .postfilter import remove_small_blobs_indices, size_filter
 
 __all__ = ["Detector", "DetectionResult", "detect", "demosaicked"]
@@ -104,6 +105,11 @@ class Detector:
         shadow share within the range of the shares around the pixel, as a bilinear demosaic does at a
         shadow's sharp edge (:func:`~noise_shadow_ros.core.detect.classifiers.mixing_fit`). Default: on,
         unless the noise model says the camera has no demosaic (:func:`demosaicked`).
+    backend : str, optional
+        ``"numba"`` (compiled kernels, :mod:`.kernels`: the change test, the blob rule, ``shadow_likelihood``
+        and the outputs) or ``"numpy"`` (the reference implementation; identical results). Default
+        (``None``/``"auto"``): numba when installed. The kernels are compiled (or loaded from numba's cache)
+        once per process when the first numba Detector is built.
 
     ``method``, ``confidence``, ``change_confidence``, ``postfilter`` and the others may be changed between
     frames; the per-reference state of each method is computed on first use and kept.
@@ -127,8 +133,10 @@ class Detector:
         black_level: Any = None,
         offset_noise: Any = None,
         demosaic_mixing: bool | None = None,
+        backend: str | None = None,
     ):
         self.noise = noise
+        self.backend = backend
         if black_level is None:
             black_level = getattr(illuminant, "black_level", 0.0)
         self.black_level = np.broadcast_to(np.asarray(black_level, dtype=np.float32), (3,)).copy()
@@ -158,6 +166,20 @@ class Detector:
         self.demosaic_mixing = demosaicked(noise) if demosaic_mixing is None else bool(demosaic_mixing)
 
     # ------------------------------------------------------------------ parameters (cheap to change)
+    @property
+    def backend(self) -> str:
+        """``"numba"`` or ``"numpy"`` (see the class docstring); may be changed between frames."""
+        return self._backend
+
+    @backend.setter
+    def backend(self, value: str | None) -> None:
+        self._backend = resolve_backend(value)
+        if self._backend == "numba":
+            warm_up()
+        for classifier in getattr(self, "_classifiers", {}).values():
+            if hasattr(classifier, "backend"):
+                classifier.backend = self._backend
+
     @property
     def method(self) -> str:
         return self._method
@@ -222,8 +244,8 @@ class Detector:
         method = method or self._method
         if method not in self._classifiers:
             cls = SHADOW_CLASSIFIERS[method]
-            options = ({"offset_sigma": self.offset_noise, "demosaic_mixing": self.demosaic_mixing}
-                       if method == "shadow_likelihood" else {})
+            options = ({"offset_sigma": self.offset_noise, "demosaic_mixing": self.demosaic_mixing,
+                        "backend": self._backend} if method == "shadow_likelihood" else {})
             self._classifiers[method] = cls(self.noise_table, self.illuminant, self._lines, self.reference_frames,
                                             **options)
         return self._classifiers[method]
@@ -297,20 +319,38 @@ class Detector:
         h, w = raw.shape[:2]
         total = h * w
         change_k = self.effective_change_confidence(total)
-        index = changed_indices(self._change_state, raw, change_k, self._change_test)
-        if self._invalid_index.size:
-            index = index[self._valid_flat[index]]
+        backend = self._backend
+        if backend == "numba" and raw.dtype not in (np.uint8, np.uint16, np.float32):
+            work = raw.astype(np.float32)  # every numpy step computes in float32 from this same conversion
+        else:
+            work = raw
+        index = changed_indices(self._change_state, work, change_k, self._change_test,
+                                valid=self._valid if self._invalid_index.size else None, backend=backend)
         changed = None
         if self.change_min_area > 0:
-            index = remove_small_blobs_indices(index, (h, w), self.change_min_area)
+            index = remove_small_blobs_indices(index, (h, w), self.change_min_area, backend=backend)
         t1 = time.perf_counter()
         classifier = self.classifier()
         state = self._state()
-        shadow_of_changed = classifier.classify(state, raw, index, self._confidence)
-        change_index = index[~shadow_of_changed]
+        shadow_of_changed = classifier.classify(state, work, index, self._confidence)
         t2 = time.perf_counter()
+        fast = type(classifier).refine_change is ShadowClassifier.refine_change and not self.postfilter
+        if fast and backend == "numba" and raw.dtype in (np.uint8, np.uint16, np.float32):
+            # labels, masks and the shadow-free image in one pass over the changed pixels
+            labels = np.zeros((h, w), dtype=np.uint8)
+            change_mask = np.zeros((h, w), dtype=bool)
+            shadow_mask = np.zeros((h, w), dtype=bool)
+            shadow_free = np.array(raw, copy=True, order="C")
+            scatter_outputs(index, shadow_of_changed, self._invalid_index,
+                            self._cast_reference(shadow_free.dtype).reshape(-1, 3), shadow_free.reshape(-1, 3),
+                            labels.reshape(-1), change_mask.reshape(-1), shadow_mask.reshape(-1),
+                            shadow_free.reshape(-1, 3))
+            n_shadow = int(np.count_nonzero(shadow_of_changed))
+            return self._result(labels, change_mask, shadow_mask, shadow_free, index, change_k, total,
+                                (t0, t1, t2, time.perf_counter()), (index.size - n_shadow, n_shadow))
+        change_index = index[~shadow_of_changed]
         labels_flat = np.zeros(total, dtype=np.uint8)
-        if type(classifier).refine_change is ShadowClassifier.refine_change and not self.postfilter:
+        if fast:
             # fast path: labels and masks straight from the indices
             labels_flat[index] = LABEL_SHADOW
             labels_flat[change_index] = LABEL_CHANGE
@@ -341,10 +381,15 @@ class Detector:
             cv2.copyTo(reference_cast, shadow_mask.view(np.uint8), shadow_free)  # in place, vectorised
         else:
             np.copyto(shadow_free, reference_cast, where=shadow_mask[..., None])
-        t3 = time.perf_counter()
-        n_change = int(np.count_nonzero(change_mask))
-        n_shadow = int(np.count_nonzero(shadow_mask))
-        n_unknown = int(total - np.count_nonzero(self._valid))
+        return self._result(labels, change_mask, shadow_mask, shadow_free, index, change_k, total,
+                            (t0, t1, t2, time.perf_counter()))
+
+    def _result(self, labels, change_mask, shadow_mask, shadow_free, index, change_k, total, times, counts=None):
+        t0, t1, t2, t3 = times
+        if counts is None:
+            counts = (np.count_nonzero(change_mask), np.count_nonzero(shadow_mask))
+        n_change, n_shadow = int(counts[0]), int(counts[1])
+        n_unknown = int(self._invalid_index.size)
         stats = {
             "method": self._method,
             "confidence": self._confidence,

@@ -27,12 +27,27 @@ def remove_small_blobs(mask: np.ndarray, max_area: int, connectivity: int = 8) -
     return mask & ~small[labels]
 
 
+_DENSE = 0.2  # above this share of the frame the full-frame labelling is faster than union-find (measured)
+
+
 def remove_small_blobs_indices(index: np.ndarray, shape: tuple[int, int], max_area: int,
-                               connectivity: int = 8) -> np.ndarray:
+                               connectivity: int = 8, *, backend: str = "numpy") -> np.ndarray:
     """:func:`remove_small_blobs` for a mask given by its sorted flat ``index`` (what survives, as indices):
-    the component labels are read at the mask's own pixels only, which is cheap for a sparse mask."""
+    the component labels are read at the mask's own pixels only, which is cheap for a sparse mask.
+    ``backend="numba"``: the same components by union-find over the indices alone
+    (:func:`.kernels.small_blob_keep`), no frame-size label image, for masks of up to 20 % of the frame
+    (denser ones: OpenCV, faster there); ``"numpy"`` (OpenCV) is the reference."""
+    if connectivity not in (4, 8):
+        raise ValueError(f"connectivity must be 4 or 8, got {connectivity!r}")
     if max_area < 1 or index.size == 0:
         return index
+    if backend == "numba" and index.size <= _DENSE * shape[0] * shape[1]:
+        from .kernels import small_blob_keep
+
+        return index[small_blob_keep(np.ascontiguousarray(index, dtype=np.int64), int(shape[1]), int(max_area),
+                                     int(connectivity))]
+    if backend not in ("numba", "numpy"):
+        raise ValueError(f"backend must be 'numba' or 'numpy', got {backend!r}")
     mask = np.zeros(shape[0] * shape[1], dtype=np.uint8)
     mask[index] = 1
     # labels only (the statistics pass costs 3-4x more); sizes by counting the mask's own pixels

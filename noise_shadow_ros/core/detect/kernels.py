@@ -1,0 +1,413 @@
+"""Compiled kernels (numba) for the per-frame hot paths of detection: one fused pass each, single-threaded.
+
+The numpy/OpenCV code in :mod:`.change`, :mod:`.classifiers` and :mod:`.postfilter` is the reference
+implementation; every kernel here makes the SAME decisions bit for bit (``test/test_detect_kernels.py``):
+each float32 quantity is computed with the same operations in the same order as the numpy code (numpy's
+float32 arithmetic is elementwise IEEE, so a scalar loop that repeats its order reproduces it exactly; no
+``fastmath``, no reassociation). What the kernels gain is the memory traffic: the reference code makes a
+full-size temporary per operation, the kernels touch each pixel once.
+
+* :func:`changed_outside` -- the change test (figure 5.11c) on an integer image: after ``cv2.inRange``
+  against the integer "surely unchanged" cube (SIMD, 1.5 ms at 1080p), one branch-free pass collects the
+  pixels outside it and ``D^2`` is computed for those only; undecidable pixels are dropped; the changed
+  flat indices go into a preallocated buffer.
+* :func:`changed_full` -- the same test on a float image (``D^2`` or the largest ``|z|`` on every pixel).
+* :func:`small_blob_keep` -- which changed pixels survive the 9 px blob rule: connected components by
+  union-find over the sorted changed indices alone (no frame-size label image).
+* :func:`shadow_likelihood_classify` -- :class:`~.classifiers.ShadowLikelihood`: darker test, the
+  one-parameter fit of :func:`~.classifiers.shadow_fit`, and the demosaic-mixing retest of
+  :meth:`~.classifiers.ShadowLikelihood._mixing_retest` with the 3x3 share range read from the sorted indices.
+* :func:`scatter_outputs` -- labels, masks and the shadow-free image (4.20) from the indices.
+
+``cache=True``: compiled code is cached next to this module (``__pycache__``), or, where that directory is
+not writable, in numba's user cache directory (``NUMBA_CACHE_DIR`` overrides both). :func:`warm_up` compiles
+(or loads) every kernel for ``uint8``, ``uint16`` and ``float32`` images once per process.
+"""
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+
+try:
+    from numba import njit
+except ImportError:  # pragma: no cover - numba is an install requirement; the numpy path still works without it
+    njit = None
+
+__all__ = ["AVAILABLE", "BACKENDS", "resolve_backend", "changed_outside", "changed_full", "small_blob_keep",
+           "shadow_likelihood_classify", "scatter_outputs", "warm_up"]
+
+AVAILABLE = njit is not None
+BACKENDS = ("numba", "numpy")
+
+
+def resolve_backend(backend: str | None) -> str:
+    """``"numba"`` (compiled kernels) or ``"numpy"`` (the reference implementation); ``None`` or ``"auto"``:
+    numba when it is installed."""
+    if backend is None or backend == "auto":
+        return "numba" if AVAILABLE else "numpy"
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {list(BACKENDS)} or 'auto', got {backend!r}")
+    if backend == "numba" and not AVAILABLE:
+        raise ValueError("backend 'numba' requested but numba is not installed (pip install numba)")
+    return backend
+
+
+def _jit(function):
+    if njit is None:  # pragma: no cover
+        return function
+    # error_model="numpy": x / 0 is inf or nan, as in numpy, not ZeroDivisionError
+    return njit(cache=True, nogil=True, error_model="numpy")(function)
+
+
+_F0 = np.float32(0.0)
+_F1 = np.float32(1.0)
+_F255 = np.float32(255.0)
+_INV255 = np.float32(1.0 / 255.0)
+_EPS_SLOPE = np.float32(1e-6)
+_EPS_WEIGHT = np.float32(1e-20)
+_EPS_INFO = np.float32(1e-12)
+
+
+# ------------------------------------------------------------------------------------------ change test
+@_jit
+def changed_outside(inside, comparison, rows, bound, chi_square, valid, out):
+    """Change test of an integer image given ``inside`` (P,) uint8, non-zero where the comparison lies in
+    its integer "surely unchanged" cube (``cv2.inRange`` against :meth:`.ChangeReference.cube`);
+    ``comparison`` pixel-major ``(P, 3)``, ``rows`` (P, 6) float32 the reference and ``1 / sigma``
+    (:meth:`.ChangeReference.rows`), ``valid`` bool (P,) or empty for "all decidable".
+
+    ``chi_square``: outside the cube ``D^2 = sum_c ((C_c - R_c) / sigma_c)^2`` (float32, channel order as
+    :func:`.change.changed_indices`) is compared with ``bound``; else (``"any_channel"``, cube at ``k``)
+    outside the cube is changed. Writes the changed, decidable flat indices (ascending) into ``out``;
+    returns ``(count, outside)``, ``outside`` the number of pixels outside the cube (all of them, decidable
+    or not: the reference code's rule for falling back to the full computation)."""
+    # pass 1, branch-free: the pixels outside the cube (8 pixels at a time skipped while all inside)
+    n = 0
+    pixels = inside.shape[0]
+    words = pixels // 8
+    for w in range(words):
+        base = w * 8
+        if (inside[base] & inside[base + 1] & inside[base + 2] & inside[base + 3] & inside[base + 4]
+                & inside[base + 5] & inside[base + 6] & inside[base + 7]) == 255:
+            continue
+        for p in range(base, base + 8):
+            out[n] = p
+            n += inside[p] == 0
+    for p in range(words * 8, pixels):
+        out[n] = p
+        n += inside[p] == 0
+    outside = n
+    if not chi_square and valid.shape[0] == 0:
+        return n, outside
+    # pass 2: decidable, and D^2 above the bound; the flags first (independent iterations: the cache
+    # misses of many candidates overlap), then the compaction
+    keep = np.empty(n, dtype=np.bool_)
+    check_valid = valid.shape[0] > 0
+    for i in range(n):
+        p = out[i]
+        flag = True
+        if chi_square:
+            z0 = (np.float32(comparison[p, 0]) - rows[p, 0]) * rows[p, 3]
+            z1 = (np.float32(comparison[p, 1]) - rows[p, 1]) * rows[p, 4]
+            z2 = (np.float32(comparison[p, 2]) - rows[p, 2]) * rows[p, 5]
+            flag = z0 * z0 + z1 * z1 + z2 * z2 > bound
+        if check_valid:
+            flag = flag & valid[p]
+        keep[i] = flag
+    count = 0
+    for i in range(n):
+        out[count] = out[i]
+        count += keep[i]
+    return count, outside
+
+
+@_jit
+def changed_full(comparison, reference, inverse_sigma, bound, chi_square, valid, out):
+    """Change test computed on every pixel (float images, or integer ones when most pixels lie outside the
+    cube): ``D^2 > bound`` (``chi_square``) or ``max_c |z_c| > bound`` (``"any_channel"``, ``bound = k``),
+    ``z_c = (C_c - R_c) / sigma_c`` in float32. Writes the changed, decidable flat indices into ``out``
+    and returns their count."""
+    count = 0
+    check_valid = valid.shape[0] > 0
+    for p in range(comparison.shape[0]):
+        if check_valid and not valid[p]:
+            continue
+        z0 = (np.float32(comparison[p, 0]) - reference[p, 0]) * inverse_sigma[p, 0]
+        z1 = (np.float32(comparison[p, 1]) - reference[p, 1]) * inverse_sigma[p, 1]
+        z2 = (np.float32(comparison[p, 2]) - reference[p, 2]) * inverse_sigma[p, 2]
+        if chi_square:
+            changed = z0 * z0 + z1 * z1 + z2 * z2 > bound
+        else:
+            changed = (abs(z0) > bound) | (abs(z1) > bound) | (abs(z2) > bound)
+        out[count] = p
+        count += changed
+    return count
+
+
+# ------------------------------------------------------------------------------------------ blob rule
+@_jit
+def _root(parent, i):
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]  # path halving
+        i = parent[i]
+    return i
+
+
+@_jit
+def small_blob_keep(index, width, max_area, connectivity):
+    """For the ascending flat ``index`` of a mask of ``width`` columns: True where the pixel's connected
+    component (``connectivity`` 8 or 4) has more than ``max_area`` pixels. Union-find over the mask's
+    horizontal runs, each row's runs merged with the row above's by two pointers (the indices are sorted)."""
+    m = index.shape[0]
+    run_of = np.empty(m, dtype=np.int64)
+    start = np.empty(m, dtype=np.int64)  # column of each run's first pixel
+    stop = np.empty(m, dtype=np.int64)  # column of its last pixel
+    row = np.empty(m, dtype=np.int64)
+    runs = 0
+    for i in range(m):
+        p = index[i]
+        y = p // width
+        x = p - y * width
+        if runs > 0 and row[runs - 1] == y and stop[runs - 1] == x - 1:
+            stop[runs - 1] = x
+        else:
+            start[runs] = x
+            stop[runs] = x
+            row[runs] = y
+            runs += 1
+        run_of[i] = runs - 1
+    parent = np.arange(runs)
+    reach = 1 if connectivity == 8 else 0
+    above = 0  # first run of the row above that may still touch the current row's runs
+    for r in range(runs):
+        y = row[r]
+        while above < r and row[above] < y - 1:
+            above += 1
+        while above < r and row[above] == y - 1 and stop[above] < start[r] - reach:
+            above += 1
+        j = above
+        while j < r and row[j] == y - 1 and start[j] <= stop[r] + reach:
+            a = _root(parent, r)
+            b = _root(parent, j)
+            if a != b:
+                parent[max(a, b)] = min(a, b)
+            j += 1
+    size = np.zeros(runs, dtype=np.int64)
+    for r in range(runs):
+        root = _root(parent, r)
+        parent[r] = root
+        size[root] += stop[r] - start[r] + 1
+    keep = np.empty(m, dtype=np.bool_)
+    for i in range(m):
+        keep[i] = size[parent[run_of[i]]] > max_area
+    return keep
+
+
+# ------------------------------------------------------------------------------------------ shadow_likelihood
+@_jit
+def _clip01(n):
+    # np.clip(n, 0, 1) for a finite n
+    if n < _F0:
+        return _F0
+    if n > _F1:
+        return _F1
+    return n
+
+
+@_jit
+def _neighbour_range(index, pointer, first, last, low_code, high_code, low_around, high_around):
+    """The 3x3 share range over one row of neighbours (flat ``first .. last``): changed neighbours give
+    their codes (``ceil``/``floor`` of 255 n when accepted, 255 / 0 "no say" when rejected), absent ones
+    are unchanged (255 / 255). ``pointer`` only moves forward (the indices are sorted)."""
+    m = index.shape[0]
+    while pointer < m and index[pointer] < first:
+        pointer += 1
+    k = pointer
+    for q in range(first, last + 1):
+        if k < m and index[k] == q:
+            lo = low_code[k]
+            hi = high_code[k]
+            k += 1
+        else:
+            lo = np.uint8(255)
+            hi = np.uint8(255)
+        if lo < low_around:
+            low_around = lo
+        if hi > high_around:
+            high_around = hi
+    return pointer, low_around, high_around
+
+
+@_jit
+def shadow_likelihood_classify(flat, index, pack, offset, bound, iterations, mixing, confidence, width, height,
+                               out):
+    """:meth:`.ShadowLikelihood.classify` for the changed flat pixels ``index`` (ascending) of the raw
+    comparison ``flat`` (P, 3), any dtype: ``pack`` (P, 16) float32 of :meth:`.ShadowLikelihood.prepare`
+    (one cache line a pixel), ``offset`` (3,) float32 the black level.
+    Writes True into ``out`` (M,) where the change is a shadow; returns the number of mixing retests."""
+    m = index.shape[0]
+    share = np.zeros(m, dtype=np.float32)
+    darker = np.zeros(m, dtype=np.bool_)
+    offset_sum = offset[0] + offset[1] + offset[2]
+    for i in range(m):
+        p = index[i]
+        r0 = np.float32(flat[p, 0])
+        r1 = np.float32(flat[p, 1])
+        r2 = np.float32(flat[p, 2])
+        # the state's "intensity", computed as prepare() does: the reference's R + G + B, black level added
+        if not (r0 + r1 + r2 < pack[p, 15] + offset_sum):
+            out[i] = False
+            continue
+        darker[i] = True
+        c0 = r0 - offset[0]
+        c1 = r1 - offset[1]
+        c2 = r2 - offset[2]
+        # shadow_fit: intensity-ratio start, IRLS steps, D^2
+        ca0 = c0 - pack[p, 0]
+        ca1 = c1 - pack[p, 1]
+        ca2 = c2 - pack[p, 2]
+        b0 = pack[p, 3]
+        b1 = pack[p, 4]
+        b2 = pack[p, 5]
+        n = (ca0 + ca1 + ca2) / max(b0 + b1 + b2, _EPS_SLOPE)
+        n = _clip01(n)
+        for _ in range(iterations):
+            w0 = _F1 / (pack[p, 6] + n * (pack[p, 9] + n * pack[p, 12]))
+            w1 = _F1 / (pack[p, 7] + n * (pack[p, 10] + n * pack[p, 13]))
+            w2 = _F1 / (pack[p, 8] + n * (pack[p, 11] + n * pack[p, 14]))
+            wb0 = w0 * b0
+            wb1 = w1 * b1
+            wb2 = w2 * b2
+            n = (wb0 * ca0 + wb1 * ca1 + wb2 * ca2) / max(wb0 * b0 + wb1 * b1 + wb2 * b2, _EPS_WEIGHT)
+            n = _clip01(n)
+        e0 = ca0 - n * b0
+        e1 = ca1 - n * b1
+        e2 = ca2 - n * b2
+        d2 = (e0 * e0 / (pack[p, 6] + n * (pack[p, 9] + n * pack[p, 12]))
+              + e1 * e1 / (pack[p, 7] + n * (pack[p, 10] + n * pack[p, 13]))
+              + e2 * e2 / (pack[p, 8] + n * (pack[p, 11] + n * pack[p, 14])))
+        out[i] = d2 <= bound
+        share[i] = n
+    if not mixing:
+        return 0
+    # the mixing retest: rejected, darker pixels, with the 3x3 range of the neighbours' shares
+    # each changed pixel's say on its neighbours' share range, in 1/255 steps rounded towards them
+    low_code = np.empty(m, dtype=np.uint8)
+    high_code = np.empty(m, dtype=np.uint8)
+    for i in range(m):
+        if out[i]:
+            scaled = share[i] * _F255
+            low_code[i] = np.uint8(np.ceil(scaled))
+            high_code[i] = np.uint8(np.floor(scaled))
+        else:
+            low_code[i] = 255
+            high_code[i] = 0
+    retry = np.flatnonzero(~out & darker)  # from the first pass only: the ranges do not see retests
+    up = 0
+    mid = 0
+    down = 0
+    for i in retry:
+        p = index[i]
+        y = p // width
+        x = p - y * width
+        x0 = x - 1 if x > 0 else x
+        x1 = x + 1 if x < width - 1 else x
+        low_around = np.uint8(255)
+        high_around = np.uint8(0)
+        if y > 0:
+            up, low_around, high_around = _neighbour_range(index, up, p - width - x + x0, p - width - x + x1,
+                                                           low_code, high_code, low_around, high_around)
+        mid, low_around, high_around = _neighbour_range(index, mid, p - x + x0, p - x + x1, low_code, high_code,
+                                                        low_around, high_around)
+        if y < height - 1:
+            down, low_around, high_around = _neighbour_range(index, down, p + width - x + x0, p + width - x + x1,
+                                                             low_code, high_code, low_around, high_around)
+        own = share[i]
+        b0 = pack[p, 3]
+        b1 = pack[p, 4]
+        b2 = pack[p, 5]
+        info = (b0 * b0 / (pack[p, 6] + own * (pack[p, 9] + own * pack[p, 12]))
+                + b1 * b1 / (pack[p, 7] + own * (pack[p, 10] + own * pack[p, 13]))
+                + b2 * b2 / (pack[p, 8] + own * (pack[p, 11] + own * pack[p, 14])))
+        error = _F1 / np.sqrt(max(info, _EPS_INFO))
+        margin = confidence * error
+        low = min(own, np.float32(low_around) * _INV255 + margin)
+        high = max(own, np.float32(high_around) * _INV255 - margin)
+        low = _clip01(low)
+        high = _clip01(high)
+        if not (low < own or high > own):
+            continue  # the range is the pixel's own fit: the second test is the first
+        # mixing_fit: each channel's own share, clipped to [low, high]
+        d2 = _F0
+        for ch in range(3):
+            c = np.float32(flat[p, ch]) - offset[ch]
+            ca = c - pack[p, ch]
+            slope = pack[p, 3 + ch]
+            nc = ca / max(slope, _EPS_SLOPE)
+            nc = min(max(nc, low), high)
+            e = ca - nc * slope
+            d2 += e * e / (pack[p, 6 + ch] + nc * (pack[p, 9 + ch] + nc * pack[p, 12 + ch]))
+        out[i] = d2 <= bound
+    return retry.shape[0]
+
+
+# ------------------------------------------------------------------------------------------ outputs
+@_jit
+def scatter_outputs(index, shadow, invalid, reference, flat, labels, change_mask, shadow_mask, shadow_free):
+    """Labels (0 / 50 / 170 / 255), masks and the shadow-free image (4.20) from the changed flat ``index``,
+    its ``shadow`` flags and the ``invalid`` flat indices; ``labels`` and the masks arrive zeroed, and
+    ``shadow_free`` (P, 3) a copy of the comparison ``flat``; ``reference`` (P, 3) in the comparison's dtype."""
+    for i in range(index.shape[0]):
+        p = index[i]
+        if shadow[i]:
+            labels[p] = 50
+            shadow_mask[p] = True
+            shadow_free[p, 0] = reference[p, 0]
+            shadow_free[p, 1] = reference[p, 1]
+            shadow_free[p, 2] = reference[p, 2]
+        else:
+            labels[p] = 255
+            change_mask[p] = True
+    for i in range(invalid.shape[0]):
+        labels[invalid[i]] = 170
+
+
+# ------------------------------------------------------------------------------------------ warm-up
+_WARM = {"done": False, "seconds": None}
+_WARM_LOCK = threading.Lock()
+
+
+def warm_up() -> float | None:
+    """Compile (first run) or load from the cache (later runs) every kernel for ``uint8``, ``uint16`` and
+    ``float32`` images, on tiny arrays, once per process; returns the seconds it took (``None`` when done
+    before or numba is missing)."""
+    if not AVAILABLE:
+        return None
+    with _WARM_LOCK:
+        if _WARM["done"]:
+            return None
+        t0 = time.perf_counter()
+        p = 6
+        reference = np.full((p, 3), 10.0, dtype=np.float32)
+        inverse = np.ones((p, 3), dtype=np.float32)
+        valid = np.ones(p, dtype=np.bool_)
+        out = np.empty(p, dtype=np.int64)
+        pack = np.ones((p, 16), dtype=np.float32)
+        offset = np.zeros(3, dtype=np.float32)
+        index = np.arange(p, dtype=np.int64)
+        for dtype in (np.uint8, np.uint16, np.float32):
+            image = np.zeros((p, 3), dtype=dtype)
+            if dtype is not np.float32:
+                changed_outside(np.zeros(p, np.uint8), image, np.ones((p, 6), np.float32), np.float32(1.0), True, valid,
+                                out)
+            changed_full(image, reference, inverse, np.float32(1.0), True, valid, out)
+            shadow_likelihood_classify(image, index, pack, offset, np.float32(1.0), 1, True, np.float32(2.0), 3, 2,
+                                       np.zeros(p, dtype=np.bool_))
+            scatter_outputs(index, np.zeros(p, dtype=np.bool_), index[:0], image, image, np.zeros(p, np.uint8),
+                            np.zeros(p, np.bool_), np.zeros(p, np.bool_), image.copy())
+        small_blob_keep(index, 3, 1, 8)
+        _WARM["done"] = True
+        _WARM["seconds"] = time.perf_counter() - t0
+        return _WARM["seconds"]
