@@ -45,12 +45,41 @@ def opencv_subtractor(kind: str):
 
 VARIANTS = {
     "ours": {},
-    "ours-thesis": {"hull": False, "enclosed_fraction": 0.0, "shadow_options": {"min_ratio": None}},
+    "ours-thesis": {"hull": False, "enclosed_fraction": 0.0, "occlusion": False, "shadow_options": {"min_ratio": None}},
 }
 
 
+def shadow_error_sources(details: dict, labels: np.ndarray, gt: np.ndarray, into: dict) -> None:
+    """Add to ``into`` where the true shadow pixels (gt 50) that ``labels`` report as change come from: the
+    change test with the shadow test failing below the umbra (``n`` clipped at 0) or off the line at ``n > 0``
+    (colour), the enclosed-hole fill, the hull fill; their distance to the nearest true object pixel; and the
+    green ratio ``I/B`` (linear) of shadow pixels found and missed."""
+    shadow, final = gt == GT_SHADOW, labels == 255
+    err = shadow & final
+    test, size = details["change_test"], details["change_size"]
+    n = details["n"]
+    lin, ref = details["linear"], details["reference"]
+    green = lin[..., 1] / np.maximum(ref[..., 1], 1e-3)
+    dist = cv2.distanceTransform((gt != GT_MOTION).astype(np.uint8), cv2.DIST_L2, 3)
+    parts = {
+        "shadow_pixels": shadow,
+        "as_change": err,
+        "change_test_below_umbra": err & test & (n <= 0),
+        "change_test_off_line": err & test & (n > 0),
+        "hole_fill": err & ~test & size,
+        "hull_fill": err & ~size,
+        "within_5px_of_object": err & (dist <= 5),
+        "5_to_10px": err & (dist > 5) & (dist <= 10),
+        "beyond_10px": err & (dist > 10),
+    }
+    for k, m in parts.items():
+        into[k] = into.get(k, 0) + int(np.count_nonzero(m))
+    for k, m in (("green_ratio_found", shadow & ~final), ("green_ratio_missed", err)):
+        into.setdefault(k, []).append(green[m][::4])
+
+
 def run(sequence: CDnetSequence, max_frames: int | None = None, calibration: int | None = None, options=None,
-        variants: dict | None = None):
+        variants: dict | None = None, analysis: bool = False):
     labelled = sequence.labelled_indices()
     if max_frames:
         labelled = labelled[:max_frames]
@@ -76,6 +105,8 @@ def run(sequence: CDnetSequence, max_frames: int | None = None, calibration: int
         if name == "ours":
             calibration_seconds = time.perf_counter() - t0
     pipeline = pipelines["ours"]
+    pipeline.keep_details = analysis
+    sources: dict = {}
     fixed_reference = np.round(pipeline.transfer.encode(pipeline.background.background, 255.0)).astype(np.uint8)
     cucchiara = CucchiaraHSV()
     cucchiara.set_reference(fixed_reference)
@@ -92,8 +123,13 @@ def run(sequence: CDnetSequence, max_frames: int | None = None, calibration: int
         masks = {}
         for name, pipe in pipelines.items():
             t = time.perf_counter()
-            masks[name] = pipe.process(frame) == 255
+            labels = pipe.process(frame)
             seconds[name] += time.perf_counter() - t
+            masks[name] = labels == 255
+            if name == "ours":
+                ours_labels = labels
+            if analysis and name == "ours":
+                shadow_error_sources(pipe.last_details, labels, gt, sources)
         for k, sub in peers.items():
             t = time.perf_counter()
             fg = sub.apply(np.ascontiguousarray(frame[..., ::-1]))
@@ -107,50 +143,155 @@ def run(sequence: CDnetSequence, max_frames: int | None = None, calibration: int
             c = count_change(masks[m], gt)
             counts[m] += c
             per_frame[m].append((index, c))
-        keep[index] = (masks["ours"], {k: masks[k] for k in ("MOG2", "KNN", "Cucchiara")})
+        keep[index] = (ours_labels, {k: masks[k] for k in ("MOG2", "KNN", "Cucchiara")})
     n = len(labelled)
     results = {
         m: {**counts[m].as_dict(), "fps": n / seconds[m] if seconds[m] > 0 else float("nan")} for m in methods
     }
-    return results, per_frame, keep, pipeline, calibration_seconds, labelled
+    return results, per_frame, keep, pipeline, calibration_seconds, labelled, seconds, sources
 
 
-def contact_sheet(sequence, per_frame, keep, results, path: Path, rows: int = 4):
-    """The worst frames of ours by (false positives + false negatives), each: input, truth, ours, best peer."""
-    scored = [(c.fp + c.fn, i) for i, c in per_frame["ours"] if c.tp + c.fn > 0]
+def split_results(per_frame: dict, labelled: list, seconds: dict) -> dict:
+    """Scores of each method over the first half of the labelled frames (where our own choices were made), the
+    second half (reported, never looked at for a choice) and the whole."""
+    half = labelled[len(labelled) // 2]
+    out = {}
+    for part, keep in (("first_half", lambda i: i < half), ("second_half", lambda i: i >= half),
+                       ("whole", lambda i: True)):
+        out[part] = {}
+        for m, frames in per_frame.items():
+            c = ChangeCounts()
+            for i, counts in frames:
+                if keep(i):
+                    c += counts
+            out[part][m] = c.as_dict()
+        out[part]["frames"] = [i for i in labelled if keep(i)][:1] + [i for i in labelled if keep(i)][-1:]
+    return out
+
+
+def _colour(frame, gt, mask):
+    out = np.zeros(frame.shape, np.uint8)
+    positive = gt == GT_MOTION
+    out[mask & positive] = (255, 255, 255)            # true change found
+    out[mask & ~positive & (gt == 0)] = (255, 0, 0)   # false alarm
+    out[mask & (gt == GT_SHADOW)] = (255, 160, 0)     # shadow called change
+    out[~mask & positive] = (0, 120, 255)             # missed
+    return out
+
+
+def _labels_rgb(labels):
+    out = np.zeros(labels.shape + (3,), np.uint8)
+    out[labels == 50] = (0, 200, 0)
+    out[labels == 170] = (120, 120, 120)
+    out[labels == 255] = (255, 255, 255)
+    return out
+
+
+def contact_sheet(sequence, per_frame, keep, results, path: Path, rows: int = 4, by: str = "errors"):
+    """The worst frames of ours, each row: input, truth, ours (scored), ours (labels), best peer (scored).
+
+    ``by="errors"``: most false positives + false negatives; ``by="shadow"``: most true shadow pixels reported
+    as change."""
+    if by == "shadow":
+        scored = [(c.shadow_as_change, i) for i, c in per_frame["ours"] if c.shadow_total > 0]
+    else:
+        scored = [(c.fp + c.fn, i) for i, c in per_frame["ours"] if c.tp + c.fn > 0]
     worst = [i for _, i in sorted(scored, reverse=True)[:rows]]
     peers = ("MOG2", "KNN", "Cucchiara")
     best_peer = max(peers, key=lambda k: np.nan_to_num(results[k]["f_measure"]))
+    counts = dict(per_frame["ours"])
     tiles = []
     for index in worst:
         frame = sequence.image(index)
         gt = sequence.groundtruth(index)
         ours, peer_masks = keep[index]
-        def colour(mask):
-            out = np.zeros(frame.shape, np.uint8)
-            positive = gt == GT_MOTION
-            out[mask & positive] = (255, 255, 255)          # true change found
-            out[mask & ~positive & (gt == 0)] = (255, 0, 0)   # false alarm
-            out[mask & (gt == GT_SHADOW)] = (255, 160, 0)     # shadow called change
-            out[~mask & positive] = (0, 120, 255)           # missed
-            return out
         gt_rgb = np.repeat(gt[..., None], 3, axis=2)
-        row = np.hstack([frame, gt_rgb, colour(ours), colour(peer_masks[best_peer])])
+        row = np.hstack([frame, gt_rgb, _colour(frame, gt, ours == 255), _labels_rgb(ours),
+                         _colour(frame, gt, peer_masks[best_peer])])
+        c = counts[index]
         cv2.putText(row, f"frame {index}", (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 0), 1)
         w = frame.shape[1]
-        cv2.putText(row, "ours", (2 * w + 4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 0), 1)
-        cv2.putText(row, best_peer, (3 * w + 4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 0), 1)
+        cv2.putText(row, f"ours: shadow->change {c.shadow_as_change}/{c.shadow_total} px", (2 * w + 4, 14),
+                    cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 0), 1)
+        cv2.putText(row, "ours: labels", (3 * w + 4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 0), 1)
+        cv2.putText(row, best_peer, (4 * w + 4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 0), 1)
         tiles.append(row)
     if not tiles:
         return None
     sheet = np.vstack(tiles)
     legend = np.zeros((22, sheet.shape[1], 3), np.uint8)
-    cv2.putText(legend, "white: change found  red: false alarm  orange: shadow called change  blue: missed",
-                (4, 15), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1)
+    cv2.putText(legend, "white: change found  red: false alarm  orange: shadow called change  blue: missed   |   "
+                "labels: white change, green shadow, grey unknown", (4, 15), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
+                (255, 255, 255), 1)
     sheet = np.vstack([legend, sheet])
     path.parent.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(path), sheet[..., ::-1])
     return path
+
+
+CHOICE_GRID = {
+    f"{occ}{'+side' if side else ''} floor={floor}": {"occlusion": occ_value, "shadow_side": side,
+                                                      "shadow_options": {"min_ratio": floor}}
+    for occ, occ_value in (("off", False), ("outline", "outline"))
+    for side in (False, True)
+    for floor in (None, 0.01, 0.02, 0.03, 0.05)
+    if not (occ == "off" and side)
+}
+
+
+def choose(sequence: CDnetSequence, options: dict, grid: dict | None = None) -> tuple[str, dict]:
+    """Choose the pipeline's post-test settings on the FIRST half of the labelled frames only: among the
+    ``grid`` variants whose F-measure there is above all three peers', the one with the smallest share of
+    shadow pixels reported as change (ties: higher F). Returns the chosen name and every variant's scores."""
+    grid = CHOICE_GRID if grid is None else grid
+    labelled = sequence.labelled_indices()
+    results, *_ = run(sequence, len(labelled) // 2, None, options, {"ours": {}, **grid})
+    best_f = max(results[k]["f_measure"] for k in ("MOG2", "KNN", "Cucchiara"))
+    eligible = [k for k in grid if results[k]["f_measure"] > best_f]
+    pool = eligible or list(grid)
+    chosen = min(pool, key=lambda k: (round(results[k]["shadow_as_change"], 3), -results[k]["f_measure"]))
+    return chosen, results
+
+
+def _print_table(results: dict, fps: dict | None = None) -> None:
+    print(f"{'method':16s} {'precision':>9s} {'recall':>7s} {'F':>7s} {'shadow->change':>15s} {'fps':>7s}")
+    for m, r in results.items():
+        if not isinstance(r, dict):
+            continue
+        f = (fps or {}).get(m, r.get("fps", float("nan")))
+        print(f"{m:16s} {r['precision']:9.3f} {r['recall']:7.3f} {r['f_measure']:7.3f} "
+              f"{100 * r['shadow_as_change']:14.1f}% {f:7.1f}")
+
+
+def _targets(results: dict, ours: str = "ours") -> dict:
+    peers = ("MOG2", "KNN", "Cucchiara")
+    best_f = max(results[k]["f_measure"] for k in peers)
+    best_shadow = min(results[k]["shadow_as_change"] for k in peers)
+    return {
+        "f_above_all_peers": bool(results[ours]["f_measure"] > best_f),
+        "shadow_at_most_half_best_peer": bool(results[ours]["shadow_as_change"] <= 0.5 * best_shadow),
+        "best_peer_f": best_f, "half_best_peer_shadow": 0.5 * best_shadow,
+    }
+
+
+def print_sources(sources: dict) -> dict:
+    """The shadow-error breakdown (``--analysis``) as a table; returns it without the ratio samples."""
+    total = max(sources.get("as_change", 0), 1)
+    print(f"where the {sources.get('as_change', 0)} true shadow pixels reported as change come from "
+          f"(of {sources.get('shadow_pixels', 0)}):")
+    for k in ("change_test_below_umbra", "change_test_off_line", "hole_fill", "hull_fill",
+              "within_5px_of_object", "5_to_10px", "beyond_10px"):
+        print(f"  {k:26s} {sources.get(k, 0):9d} px {100 * sources.get(k, 0) / total:6.1f} %")
+    out = {k: v for k, v in sources.items() if not isinstance(v, list)}
+    for k in ("green_ratio_found", "green_ratio_missed"):
+        if sources.get(k):
+            v = np.concatenate(sources[k])
+            if v.size:
+                q = np.quantile(v, [0.1, 0.25, 0.5, 0.75, 0.9])
+                out[k + "_quantiles_10_25_50_75_90"] = q.round(4).tolist()
+                print(f"  linear green ratio I/B of shadow pixels {k.split('_')[-1]:7s}: "
+                      + " ".join(f"{x:.3f}" for x in q) + "  (10/25/50/75/90 %)")
+    return out
 
 
 def main(argv=None) -> int:
@@ -160,10 +301,21 @@ def main(argv=None) -> int:
     parser.add_argument("--calibration", type=int, default=None, help="use only the last N warm-up frames")
     parser.add_argument("--confidence", type=float, default=2.0)
     parser.add_argument("--change-confidence", type=float, default=4.0)
+    parser.add_argument("--occlusion", default=None, choices=["off", "on", "outline"],
+                        help="the below-umbra (ambient occlusion) shadow test and how the hull uses it "
+                             "(default: the pipeline's)")
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--no-sheet", action="store_true")
+    parser.add_argument("--pictures", type=Path, default=None,
+                        help="folder for the contact sheets of the worst frames (default bench_output/)")
+    parser.add_argument("--analysis", action="store_true",
+                        help="break the shadow pixels reported as change down by cause (ours)")
+    parser.add_argument("--choose", action="store_true",
+                        help="run the choice grid (occlusion / shadow side / umbra floor) on the first half only")
+    parser.add_argument("--grid", default=None, help="with --choose: only the grid variants whose name contains this")
     parser.add_argument("--ablation", action="store_true",
-                        help="also run 'ours-thesis': no hull/enclosed-hole filling, no floor under the umbra")
+                        help="also run 'ours-thesis': no hull/enclosed-hole filling, no floor under the umbra, "
+                             "no below-umbra test")
     args = parser.parse_args(argv)
     if not (args.sequence / "input").is_dir():
         print(f"bench_cdnet: sequence not available: {args.sequence} (../shared/data is not beside this checkout)")
@@ -172,39 +324,56 @@ def main(argv=None) -> int:
         return 0
     sequence = CDnetSequence(args.sequence)
     options = {"confidence": args.confidence, "change_confidence": args.change_confidence}
+    if args.choose:
+        grid = {k: v for k, v in CHOICE_GRID.items() if args.grid is None or args.grid in k}
+        chosen, scores = choose(sequence, options, grid)
+        print(f"choice on the first {len(sequence.labelled_indices()) // 2} labelled frames (the second half is "
+              f"not looked at): {chosen}")
+        _print_table(scores)
+        if args.json:
+            print(json.dumps({"chosen": chosen, "first_half": scores}))
+        return 0
+    if args.occlusion is not None:
+        options["occlusion"] = {"off": False, "on": True, "outline": "outline"}[args.occlusion]
     variants = VARIANTS if args.ablation else {"ours": {}}
-    results, per_frame, keep, pipeline, cal_s, labelled = run(sequence, args.frames, args.calibration, options,
-                                                              variants)
+    results, per_frame, keep, pipeline, cal_s, labelled, seconds, sources = run(
+        sequence, args.frames, args.calibration, options, variants, analysis=args.analysis)
     print(f"CDnet {sequence.name}: {len(labelled)} labelled frames ({labelled[0]}..{labelled[-1]}), "
           f"calibration on {pipeline.stats.calibration_frames} warm-up frames in {cal_s:.1f} s; "
-          f"classifier {pipeline.stats.detector}")
-    print(f"{'method':12s} {'precision':>9s} {'recall':>7s} {'F':>7s} {'shadow->change':>15s} {'fps':>7s}")
-    for m, r in results.items():
-        print(f"{m:12s} {r['precision']:9.3f} {r['recall']:7.3f} {r['f_measure']:7.3f} "
-              f"{100 * r['shadow_as_change']:14.1f}% {r['fps']:7.1f}")
-    peers = ("MOG2", "KNN", "Cucchiara")
-    best_f = max(results[k]["f_measure"] for k in peers)
-    best_shadow = min(results[k]["shadow_as_change"] for k in peers)
-    targets = {
-        "f_above_all_peers": bool(results["ours"]["f_measure"] > best_f),
-        "shadow_at_most_half_best_peer": bool(results["ours"]["shadow_as_change"] <= 0.5 * best_shadow),
-    }
-    print(f"targets: F above all peers ({best_f:.3f}): {targets['f_above_all_peers']}; shadow->change at most half "
-          f"of best peer's ({100 * best_shadow:.1f}%): {targets['shadow_at_most_half_best_peer']}")
+          f"classifier {pipeline.stats.detector}, occlusion {pipeline.occlusion!r}")
+    halves = split_results(per_frame, labelled, seconds)
+    fps = {m: r["fps"] for m, r in results.items()}
+    for part in ("first_half", "second_half", "whole"):
+        first, last = halves[part].pop("frames")
+        print(f"-- {part.replace('_', ' ')}: frames {first}..{last}"
+              + (" (choices were made here)" if part == "first_half" else
+                 " (reported only)" if part == "second_half" else ""))
+        _print_table(halves[part], fps)
+        t = _targets(halves[part])
+        print(f"   targets: F above all peers ({t['best_peer_f']:.3f}): {t['f_above_all_peers']}; shadow->change "
+              f"at most half of best peer's ({100 * t['half_best_peer_shadow']:.1f}%): "
+              f"{t['shadow_at_most_half_best_peer']}")
+        halves[part]["targets"] = t
+    targets = halves["whole"]["targets"]
     summary = pipeline.shadow.summary()
     noise = pipeline.encoded_noise
     sigma_mid = [float(noise.sigma_temporal(c, 128.0)) for c in range(3)]
     print(f"scene noise (encoded DN) at 128: R {sigma_mid[0]:.2f} G {sigma_mid[1]:.2f} B {sigma_mid[2]:.2f}; "
           f"learned shadow ratio (grey) {summary['ratio_grey']} (prior {summary['prior_ratio_grey']})")
-    sheet = None
+    breakdown = print_sources(sources) if args.analysis else None
+    sheets = []
     if not args.no_sheet:
-        sheet = contact_sheet(sequence, per_frame, keep, results, ROOT / "bench_output" / f"cdnet_{sequence.name}_worst.png")
-        if sheet:
-            print(f"worst frames: {sheet}")
+        folder = args.pictures or (ROOT / "bench_output")
+        for by in ("errors", "shadow"):
+            sheet = contact_sheet(sequence, per_frame, keep, results, folder / f"cdnet_{sequence.name}_worst_{by}.png",
+                                  by=by)
+            if sheet:
+                sheets.append(str(sheet))
+                print(f"worst frames by {by}: {sheet}")
     if args.json:
         print(json.dumps({"sequence": sequence.name, "frames": len(labelled), "results": results, "targets": targets,
-                          "scene_noise_sigma_at_128": sigma_mid, "shadow_model": summary,
-                          "contact_sheet": str(sheet) if sheet else None}))
+                          "halves": halves, "scene_noise_sigma_at_128": sigma_mid, "shadow_model": summary,
+                          "shadow_error_sources": breakdown, "contact_sheets": sheets}))
     return 0
 
 

@@ -35,6 +35,7 @@ import numpy as np
 from scipy import stats
 
 from .background import SelfUpdatingBackground
+from .geometry import ShadowDirection, shadow_side_split
 from .scene_noise import SceneNoise, SceneNoiseEstimator
 from .scene_shadow import SceneShadowModel
 from .transfer import LinearisedNoise, TabulatedNoise, Transfer, transfer_from_name
@@ -150,6 +151,9 @@ def classify_scene(
     enclosed_fraction: float = 0.0,
     hull: bool = False,
     jitter_px: float = 0.0,
+    details: dict | None = None,
+    occlusion: bool | str = False,
+    shadow_axis: tuple[int, int] | None = None,
 ) -> np.ndarray:
     """Labels (H, W) uint8 — 0 unchanged, 50 shadow, 170 unknown (saturated or black reference), 255 change — of
     a linear image against a linear shadow-free reference, from a ``TemporalNoise`` and a ``ShadowLineModel``.
@@ -158,6 +162,11 @@ def classify_scene(
     per-pixel variance the background itself shows, such as leaves in wind); ``jitter_px`` adds the variance a
     camera shake of that many pixels causes at the reference's edges, ``jitter^2 |grad B|^2`` (the slight
     misalignment the thesis's 6.2.2 asks to tolerate).
+
+    ``details``, if a dict, receives the intermediate decisions (for analysis): ``d2`` (the change statistic),
+    ``changed`` (the change test), ``shadow_test`` (the shadow test, where the change test fired), ``n`` and
+    ``shadow_chi2`` (the fitted share of direct light and the residual statistic, NaN where not tested),
+    ``change_test`` (changed and not shadow), ``change_size`` (after the size filter) and ``change`` (final).
     """
     image = np.asarray(image, dtype=np.float32)
     reference = np.asarray(reference, dtype=np.float32)
@@ -194,18 +203,66 @@ def classify_scene(
         n = np.clip(n, 0.0, 1.0)
         resid = i - base - n[:, None] * slope
         chi2 = np.sum(resid * resid * w, axis=1)
-        is_shadow = (chi2 <= chi_square_bound(confidence, 2)) & (i[:, 1] < b[:, 1])
+        bound = chi_square_bound(confidence, 2)
+        is_shadow = (chi2 <= bound) & (i[:, 1] < b[:, 1])
+        occluded = np.zeros(idx.size, bool)
+        if occlusion:
+            # below the umbra (n clipped at 0): the pixel also lost part of the ambient light (a contact
+            # shadow under an object blocks part of the sky too): I = a B r with a in (0, 1], the umbra's
+            # colour at a lower level; fitted and tested like the line, same confidence and dof
+            deep = ~is_shadow & (n <= 0.0)
+            if np.any(deep):
+                bd, rd, ed, idp = base[deep], r[deep], e[deep], i[deep]
+                wd = 1.0 / np.maximum(vi[deep] + vb[deep] * rd * rd + (bd * ed) ** 2, 1e-9)
+                a = np.sum(wd * idp * bd, axis=1) / np.maximum(np.sum(wd * bd * bd, axis=1), 1e-12)
+                a = np.clip(a, 0.0, 1.0)
+                ra = idp - a[:, None] * bd
+                # the line-model error scales with the fitted level
+                va = vi[deep] + vb[deep] * (a[:, None] * rd) ** 2 + (a[:, None] * bd * ed) ** 2
+                chi_a = np.sum(ra * ra / np.maximum(va, 1e-9), axis=1)
+                occluded[np.flatnonzero(deep)[chi_a <= bound]] = True
+            is_shadow |= occluded
         shadow.ravel()[idx[is_shadow]] = True
     change = changed & ~shadow
+    occluded_map = np.zeros(image.shape[:2], bool)
+    if idx.size and occlusion:
+        occluded_map.ravel()[idx[occluded]] = True
+    if details is not None:
+        details.update(d2=d2, changed=changed, shadow_test=shadow.copy(), change_test=change.copy())
+        n_map = np.full(image.shape[:2], np.nan, np.float32)
+        chi_map = np.full(image.shape[:2], np.nan, np.float32)
+        if idx.size:
+            n_map.ravel()[idx] = n
+            chi_map.ravel()[idx] = chi2
+        details.update(n=n_map, shadow_chi2=chi_map, occluded=occluded_map)
     if postfilter:
         change = size_filter(change, enclosed_fraction=enclosed_fraction)
+        if details is not None:
+            details["change_size"] = change.copy()
         if hull:
-            change = hull_fill(change, shadow)
+            sure = change
+            if occlusion == "outline":
+                # pixels below the umbra still delimit the object's outline (its own darkest parts and the
+                # contact shadow both lie at its edge); inside that hull, any shadow-like pixel is the object's
+                outline = size_filter(change | occluded_map, enclosed_fraction=enclosed_fraction)
+                change = change | (hull_fill(outline, shadow) & shadow)
+            else:
+                change = hull_fill(change, shadow)
+            if shadow_axis is not None:
+                # the hull swept in shadow-like pixels; those nearer the background beyond the object (along
+                # the learned shadow direction) than the object's sure change behind them are its cast shadow
+                cast = shadow_side_split(shadow, sure, shadow_axis)
+                change = change & ~(cast & ~sure)
+                if details is not None:
+                    details["cast"] = cast
         shadow &= ~change
     labels[shadow] = LABEL_SHADOW
     labels[change] = LABEL_CHANGE
     invalid = np.any(reference >= 0.98 * max_value, axis=2) | np.all(reference <= 0.5, axis=2)
     labels[invalid & (labels != LABEL_UNCHANGED)] = LABEL_UNKNOWN
+    if details is not None:
+        details.setdefault("change_size", change)
+        details["change"] = change
     return labels
 
 
@@ -262,6 +319,8 @@ class VideoPipeline:
         enclosed_fraction: float = 0.05,
         hull: bool = True,
         misalignment: bool = True,
+        occlusion: bool | str = False,
+        shadow_side: bool = False,
         detector: str = "scene",
         method: str = "noise_limited",
         shadow_options: dict | None = None,
@@ -282,6 +341,9 @@ class VideoPipeline:
         self.enclosed_fraction = float(enclosed_fraction)
         self.hull = bool(hull)
         self.misalignment = bool(misalignment)
+        self.occlusion = occlusion
+        self.shadow_side = bool(shadow_side)
+        self.shadow_direction = ShadowDirection()
         self.jitter_px = 0.0
         self.last_gain = np.ones(3)
         self.detector_choice = detector
@@ -297,6 +359,8 @@ class VideoPipeline:
         self._detector = None
         self.refresh_windows = 8
         self.stats = PipelineStats()
+        self.keep_details = False   # True: process() keeps classify_scene's intermediate decisions in last_details
+        self.last_details: dict | None = None
 
     # -- input ---------------------------------------------------------------------------------------------------
     def encoded(self, frame: np.ndarray) -> np.ndarray:
@@ -373,6 +437,7 @@ class VideoPipeline:
         if not self.calibrated:
             raise ValueError("process: calibrate() first")
         t0 = time.perf_counter()
+        self.last_details = {} if self.keep_details else None
         encoded = self.encoded(frame)
         linear = self.linear(encoded)
         reference = self.background.background
@@ -388,8 +453,13 @@ class VideoPipeline:
             labels = classify_scene(linear, reference, self.noise, self.shadow, self.confidence,
                                     self.change_confidence, self.reference_frames, self.pixel_variance,
                                     self.postfilter, self.max_value, self.enclosed_fraction, self.hull,
-                                    self.jitter_px)
+                                    self.jitter_px, details=self.last_details, occlusion=self.occlusion,
+                                    shadow_axis=self.shadow_direction.axis if self.shadow_side else None)
+            if self.shadow_side:
+                self.shadow_direction.update(labels == LABEL_CHANGE, labels == LABEL_SHADOW)
             self.stats.detector = "classify_scene"
+            if self.last_details is not None:
+                self.last_details.update(linear=linear, reference=reference.copy())
         if self.learn_shadows:
             self.stats.shadow_candidates += self.shadow.update(linear, reference, self.noise,
                                                                mask=labels != LABEL_UNCHANGED)
