@@ -68,6 +68,7 @@ _INV255 = np.float32(1.0 / 255.0)
 _EPS_SLOPE = np.float32(1e-6)
 _EPS_WEIGHT = np.float32(1e-20)
 _EPS_INFO = np.float32(1e-12)
+_GATHER = 2048  # pixels gathered per block before they are computed (the block stays in L2)
 
 
 # ------------------------------------------------------------------------------------------ change test
@@ -208,12 +209,8 @@ def small_blob_keep(index, width, max_area, connectivity):
 # ------------------------------------------------------------------------------------------ shadow_likelihood
 @_jit
 def _clip01(n):
-    # np.clip(n, 0, 1) for a finite n
-    if n < _F0:
-        return _F0
-    if n > _F1:
-        return _F1
-    return n
+    # np.clip(n, 0, 1) for a finite n, branch-free (minss / maxss)
+    return min(max(n, _F0), _F1)
 
 
 @_jit
@@ -245,70 +242,104 @@ def shadow_likelihood_classify(flat, index, pack, offset, bound, iterations, mix
                                out):
     """:meth:`.ShadowLikelihood.classify` for the changed flat pixels ``index`` (ascending) of the raw
     comparison ``flat`` (P, 3), any dtype: ``pack`` (P, 16) float32 of :meth:`.ShadowLikelihood.prepare`
-    (one cache line a pixel), ``offset`` (3,) float32 the black level.
-    Writes True into ``out`` (M,) where the change is a shadow; returns the number of mixing retests."""
+    (one cache line a pixel), ``offset`` (3,) float32 the black level. Writes True into ``out`` (M,) where
+    the change is a shadow; returns the number of mixing retests.
+
+    The first pass has no data-dependent branch (the fit is computed for every changed pixel and the
+    darker test applied after it), so the cache misses of many pixels overlap; the quantities the mixing
+    retest needs are kept, for the rejected darker pixels only, in a compact buffer (no second fetch)."""
     m = index.shape[0]
-    share = np.zeros(m, dtype=np.float32)
-    darker = np.zeros(m, dtype=np.bool_)
+    share = np.empty(m, dtype=np.float32)
+    keep = np.empty((m, 16), dtype=np.float32)  # retest rows: ca (3), B (3), v0 v1 v2 (3 each), n
+    keep_at = np.empty(m, dtype=np.int64)
+    retries = 0
     offset_sum = offset[0] + offset[1] + offset[2]
-    for i in range(m):
-        p = index[i]
-        r0 = np.float32(flat[p, 0])
-        r1 = np.float32(flat[p, 1])
-        r2 = np.float32(flat[p, 2])
-        # the state's "intensity", computed as prepare() does: the reference's R + G + B, black level added
-        if not (r0 + r1 + r2 < pack[p, 15] + offset_sum):
-            out[i] = False
-            continue
-        darker[i] = True
-        c0 = r0 - offset[0]
-        c1 = r1 - offset[1]
-        c2 = r2 - offset[2]
-        # shadow_fit: intensity-ratio start, IRLS steps, D^2
-        ca0 = c0 - pack[p, 0]
-        ca1 = c1 - pack[p, 1]
-        ca2 = c2 - pack[p, 2]
-        b0 = pack[p, 3]
-        b1 = pack[p, 4]
-        b2 = pack[p, 5]
-        n = (ca0 + ca1 + ca2) / max(b0 + b1 + b2, _EPS_SLOPE)
-        n = _clip01(n)
-        for _ in range(iterations):
-            w0 = _F1 / (pack[p, 6] + n * (pack[p, 9] + n * pack[p, 12]))
-            w1 = _F1 / (pack[p, 7] + n * (pack[p, 10] + n * pack[p, 13]))
-            w2 = _F1 / (pack[p, 8] + n * (pack[p, 11] + n * pack[p, 14]))
-            wb0 = w0 * b0
-            wb1 = w1 * b1
-            wb2 = w2 * b2
-            n = (wb0 * ca0 + wb1 * ca1 + wb2 * ca2) / max(wb0 * b0 + wb1 * b1 + wb2 * b2, _EPS_WEIGHT)
-            n = _clip01(n)
-        e0 = ca0 - n * b0
-        e1 = ca1 - n * b1
-        e2 = ca2 - n * b2
-        d2 = (e0 * e0 / (pack[p, 6] + n * (pack[p, 9] + n * pack[p, 12]))
-              + e1 * e1 / (pack[p, 7] + n * (pack[p, 10] + n * pack[p, 13]))
-              + e2 * e2 / (pack[p, 8] + n * (pack[p, 11] + n * pack[p, 14])))
-        out[i] = d2 <= bound
-        share[i] = n
-    if not mixing:
+    rows = np.empty((_GATHER, 16), dtype=np.float32)
+    raw = np.empty((_GATHER, 3), dtype=np.float32)
+    for begin in range(0, m, _GATHER):
+        end = min(m, begin + _GATHER)
+        # gather first, in a loop that does nothing else: many cache misses in flight at once
+        for i in range(begin, end):
+            p = index[i]
+            for k in range(16):
+                rows[i - begin, k] = pack[p, k]
+            for k in range(3):
+                raw[i - begin, k] = np.float32(flat[p, k])
+        for i in range(begin, end):
+            q = i - begin
+            r0 = raw[q, 0]
+            r1 = raw[q, 1]
+            r2 = raw[q, 2]
+            pr = rows[q]
+            # the state's "intensity", as prepare() computes it: the reference's R + G + B, black level added
+            darker = r0 + r1 + r2 < pr[15] + offset_sum
+            # shadow_fit: intensity-ratio start, IRLS steps, D^2
+            ca0 = (r0 - offset[0]) - pr[0]
+            ca1 = (r1 - offset[1]) - pr[1]
+            ca2 = (r2 - offset[2]) - pr[2]
+            b0 = pr[3]
+            b1 = pr[4]
+            b2 = pr[5]
+            v00 = pr[6]
+            v01 = pr[7]
+            v02 = pr[8]
+            v10 = pr[9]
+            v11 = pr[10]
+            v12 = pr[11]
+            v20 = pr[12]
+            v21 = pr[13]
+            v22 = pr[14]
+            n = _clip01((ca0 + ca1 + ca2) / max(b0 + b1 + b2, _EPS_SLOPE))
+            for _ in range(iterations):
+                wb0 = (_F1 / (v00 + n * (v10 + n * v20))) * b0
+                wb1 = (_F1 / (v01 + n * (v11 + n * v21))) * b1
+                wb2 = (_F1 / (v02 + n * (v12 + n * v22))) * b2
+                n = _clip01((wb0 * ca0 + wb1 * ca1 + wb2 * ca2)
+                        / max(wb0 * b0 + wb1 * b1 + wb2 * b2, _EPS_WEIGHT))
+            e0 = ca0 - n * b0
+            e1 = ca1 - n * b1
+            e2 = ca2 - n * b2
+            d2 = (e0 * e0 / (v00 + n * (v10 + n * v20)) + e1 * e1 / (v01 + n * (v11 + n * v21))
+                  + e2 * e2 / (v02 + n * (v12 + n * v22)))
+            accepted = darker & (d2 <= bound)
+            out[i] = accepted
+            share[i] = n
+            if mixing:  # branch-free append of a rejected darker pixel
+                row = keep[retries]
+                row[0] = ca0
+                row[1] = ca1
+                row[2] = ca2
+                row[3] = b0
+                row[4] = b1
+                row[5] = b2
+                row[6] = v00
+                row[7] = v01
+                row[8] = v02
+                row[9] = v10
+                row[10] = v11
+                row[11] = v12
+                row[12] = v20
+                row[13] = v21
+                row[14] = v22
+                row[15] = n
+                keep_at[retries] = i
+                retries += darker & ~accepted
+    if not mixing or retries == 0:
         return 0
-    # the mixing retest: rejected, darker pixels, with the 3x3 range of the neighbours' shares
     # each changed pixel's say on its neighbours' share range, in 1/255 steps rounded towards them
     low_code = np.empty(m, dtype=np.uint8)
     high_code = np.empty(m, dtype=np.uint8)
     for i in range(m):
-        if out[i]:
-            scaled = share[i] * _F255
-            low_code[i] = np.uint8(np.ceil(scaled))
-            high_code[i] = np.uint8(np.floor(scaled))
-        else:
-            low_code[i] = 255
-            high_code[i] = 0
-    retry = np.flatnonzero(~out & darker)  # from the first pass only: the ranges do not see retests
+        scaled = share[i] * _F255
+        low_code[i] = np.uint8(np.ceil(scaled)) if out[i] else np.uint8(255)
+        high_code[i] = np.uint8(np.floor(scaled)) if out[i] else np.uint8(0)
+    # the retest: the ranges come from the first pass only (a retest's result does not feed another)
     up = 0
     mid = 0
     down = 0
-    for i in retry:
+    for r in range(retries):
+        i = keep_at[r]
+        row = keep[r]
         p = index[i]
         y = p // width
         x = p - y * width
@@ -324,33 +355,29 @@ def shadow_likelihood_classify(flat, index, pack, offset, bound, iterations, mix
         if y < height - 1:
             down, low_around, high_around = _neighbour_range(index, down, p + width - x + x0, p + width - x + x1,
                                                              low_code, high_code, low_around, high_around)
-        own = share[i]
-        b0 = pack[p, 3]
-        b1 = pack[p, 4]
-        b2 = pack[p, 5]
-        info = (b0 * b0 / (pack[p, 6] + own * (pack[p, 9] + own * pack[p, 12]))
-                + b1 * b1 / (pack[p, 7] + own * (pack[p, 10] + own * pack[p, 13]))
-                + b2 * b2 / (pack[p, 8] + own * (pack[p, 11] + own * pack[p, 14])))
+        own = row[15]
+        b0 = row[3]
+        b1 = row[4]
+        b2 = row[5]
+        info = (b0 * b0 / (row[6] + own * (row[9] + own * row[12]))
+                + b1 * b1 / (row[7] + own * (row[10] + own * row[13]))
+                + b2 * b2 / (row[8] + own * (row[11] + own * row[14])))
         error = _F1 / np.sqrt(max(info, _EPS_INFO))
         margin = confidence * error
-        low = min(own, np.float32(low_around) * _INV255 + margin)
-        high = max(own, np.float32(high_around) * _INV255 - margin)
-        low = _clip01(low)
-        high = _clip01(high)
+        low = _clip01(min(own, np.float32(low_around) * _INV255 + margin))
+        high = _clip01(max(own, np.float32(high_around) * _INV255 - margin))
         if not (low < own or high > own):
             continue  # the range is the pixel's own fit: the second test is the first
         # mixing_fit: each channel's own share, clipped to [low, high]
         d2 = _F0
         for ch in range(3):
-            c = np.float32(flat[p, ch]) - offset[ch]
-            ca = c - pack[p, ch]
-            slope = pack[p, 3 + ch]
-            nc = ca / max(slope, _EPS_SLOPE)
-            nc = min(max(nc, low), high)
+            ca = row[ch]
+            slope = row[3 + ch]
+            nc = min(max(ca / max(slope, _EPS_SLOPE), low), high)
             e = ca - nc * slope
-            d2 += e * e / (pack[p, 6 + ch] + nc * (pack[p, 9 + ch] + nc * pack[p, 12 + ch]))
+            d2 += e * e / (row[6 + ch] + nc * (row[9 + ch] + nc * row[12 + ch]))
         out[i] = d2 <= bound
-    return retry.shape[0]
+    return retries
 
 
 # ------------------------------------------------------------------------------------------ outputs
