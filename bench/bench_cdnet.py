@@ -3,18 +3,53 @@
 
 Scores over the sequence's labelled frames (temporalROI), CDnet convention: shadow (50) counts as background,
 85 and 170 are ignored. For each method: precision, recall and F-measure of scene change, the share of true
-shadow pixels reported as change, and frames per second. Pictures of the worst frames go to
-``bench_output/cdnet_<sequence>_worst.png`` (a contact sheet: input, truth, ours, best peer).
+shadow pixels reported as change, and frames per second -- over the FIRST half of the labelled frames (470..1084:
+every choice of ours was made there), the SECOND half (1085..1700: reported only) and the whole. Contact sheets
+of the worst frames (by errors and by shadow pixels reported as change) go to ``--pictures DIR`` (default
+``bench_output/``): input, truth, ours scored, ours' labels, best peer scored.
 
-    python bench/bench_cdnet.py [--sequence DIR] [--frames N] [--json]
+    python bench/bench_cdnet.py [--sequence DIR] [--frames N] [--analysis] [--pictures DIR] [--json]
+    python bench/bench_cdnet.py --choose [--grid NAME]     # the first-half choice grid (prints the choice)
 
-``--ablation`` adds "ours-thesis": the same calibration and noise-limited test with only the thesis's size filter
-(no enclosed-hole or hull filling, no floor under the learned umbra).
+``--analysis`` breaks the shadow pixels reported as change down by cause; ``--ablation`` adds "ours-thesis"
+(the thesis's size filter only: no hole or hull filling, no umbra floor, no below-umbra test).
 
 Calibration (ours) uses only the frames before the labelled range (CDnet's unscored warm-up): scene noise from
 static pixels, the reference as their temporal median, shadow ratios from the shadows they show; it keeps learning
-while it detects. MOG2 and KNN see every frame from the first (their own learning); Cucchiara is tested against the
-same fixed temporal-median reference.
+while it detects. MOG2 and KNN see the same warm-up and then every frame; Cucchiara is tested against the same
+fixed temporal-median reference.
+
+What the analysis found (``--analysis``, first half, the settings before this change: no below-umbra test, umbra
+floor 0.02): 29,973 of 131,857 shadow pixels (22.7 %) were reported as change --
+55 % by the change test with the shadow test failing *below the umbra* (``n`` clipped at 0: contact shadows
+under the cars, linear green ratio I/B median 0.017 against a learned umbra of 0.02-0.03), 17 % off the line at
+``n > 0`` (colour: penumbra, JPEG chroma), 26 % by the hull fill (the contact pixels joined the car's blob, whose
+hull then swept the shadow strip in), 1.5 % by the enclosed-hole fill, none brighter than the background; no
+early-sequence effect (thirds of the half: 23.5 %, 19.0 %, 26.4 %). True shadows here are deep in sRGB-linear
+terms (green ratio 10/25/50/75/90 %: 0.015 0.029 0.157 0.484 0.885; encoded G median 42 on a road of 147), and
+65 % of true object pixels have less than 0.6 of the road's green: grey cars' faces turned from a high sun are lit by the sky
+alone, metamers of the road's shadow that no per-pixel test separates. A below-umbra test alone (contact shadow =
+the umbra's colour at a lower level) cuts the share to 6 % but the recall to 0.65 (F 0.76): the hull of the sure
+change no longer reaches the cars' lower faces. Hence the changes: the below-umbra pixels still delimit the
+object's outline for the hull ("outline"), and of the shadow-like run the hull sweeps in along the learned
+shadow direction (down, here), the end nearer the background than the object stays shadow ("side").
+
+How each parameter was chosen
+- confidence 2 (shadow test), change_confidence 4 (change test), margin_sigma 3 (shadow candidates),
+  ShadowDirection confidence 3: confidence levels (sigma), as the thesis's method has.
+- occlusion "outline", shadow_side on, umbra floor ``min_ratio`` 0.03: by ``--choose`` on the first half
+  (grid {off, outline, outline+side} x floor {none, 0.01, 0.02, 0.03, 0.05}; rule: smallest shadow share
+  among the variants whose F is above all three peers' there). First half, shadow share / F: off+0.02 (the old
+  default) 22.7 % / 0.822, outline+0.02 20.8 % / 0.831, outline+side+0.02 9.4 % / 0.811 (F below KNN's 0.817),
+  outline+side+0.03 13.2 % / 0.834 (chosen), outline+side+0.05 15.9 % / 0.850, off+0.03 32.1 % / 0.852.
+- transfer sRGB: the CDnet frames' stated encoding (not fitted).
+- forgetting 0.01 (shadow model, shadow direction), background rate 0.02: time constants (100 and 50 frames),
+  set before any scoring and not varied; the scene noise window (8 frames) likewise.
+- size filter 9 px (thesis 5.7), hull minimum blob 30 px, enclosed-hole fill 5 % of the image, the shadow
+  model's chroma tolerances (0.12 + 0.25 |log g|), depth quantile 0.05, error floor 0.05, prior error 0.15,
+  borrow 300, green-ratio window [0.01, 0.92], deep 0.7, grid 12 x 1.2: inherited from earlier sessions of
+  issue #10, whose commits do not say on what data they were set; they were not re-chosen here, so they may
+  carry tuning on this sequence (the next step: re-choose them on the first half or the simulator).
 """
 from __future__ import annotations
 
@@ -74,7 +109,7 @@ def shadow_error_sources(details: dict, labels: np.ndarray, gt: np.ndarray, into
     }
     for k, m in parts.items():
         into[k] = into.get(k, 0) + int(np.count_nonzero(m))
-    for k, m in (("green_ratio_found", shadow & ~final), ("green_ratio_missed", err)):
+    for k, m in (("green_ratio_kept", shadow & ~final), ("green_ratio_as_change", err)):
         into.setdefault(k, []).append(green[m][::4])
 
 
@@ -283,13 +318,13 @@ def print_sources(sources: dict) -> dict:
               "within_5px_of_object", "5_to_10px", "beyond_10px"):
         print(f"  {k:26s} {sources.get(k, 0):9d} px {100 * sources.get(k, 0) / total:6.1f} %")
     out = {k: v for k, v in sources.items() if not isinstance(v, list)}
-    for k in ("green_ratio_found", "green_ratio_missed"):
+    for k, what in (("green_ratio_kept", "not reported"), ("green_ratio_as_change", "reported as change")):
         if sources.get(k):
             v = np.concatenate(sources[k])
             if v.size:
                 q = np.quantile(v, [0.1, 0.25, 0.5, 0.75, 0.9])
                 out[k + "_quantiles_10_25_50_75_90"] = q.round(4).tolist()
-                print(f"  linear green ratio I/B of shadow pixels {k.split('_')[-1]:7s}: "
+                print(f"  linear green ratio I/B of shadow pixels {what:18s}: "
                       + " ".join(f"{x:.3f}" for x in q) + "  (10/25/50/75/90 %)")
     return out
 

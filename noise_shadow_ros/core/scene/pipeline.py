@@ -163,6 +163,14 @@ def classify_scene(
     camera shake of that many pixels causes at the reference's edges, ``jitter^2 |grad B|^2`` (the slight
     misalignment the thesis's 6.2.2 asks to tolerate).
 
+    ``occlusion`` adds the below-umbra test: a changed pixel darker than its umbra (``n`` clipped at 0) is shadow
+    when it is the umbra's colour at a lower level, ``I = a B r`` with ``a`` in (0, 1] fitted and the residual
+    inside the same chi-square(2) bound -- the dual-illumination model (4.12) with part of the ambient light
+    blocked too, as under a car (a contact shadow). ``occlusion="outline"``: those pixels still delimit the
+    object's outline for the hull fill. ``shadow_axis`` (an image axis ``(dy, dx)``, from
+    :class:`~.geometry.ShadowDirection`): shadow-like pixels the hull swept in that lie at the far end of their
+    run along it (:func:`~.geometry.shadow_side_split`) stay shadow.
+
     ``details``, if a dict, receives the intermediate decisions (for analysis): ``d2`` (the change statistic),
     ``changed`` (the change test), ``shadow_test`` (the shadow test, where the change test fired), ``n`` and
     ``shadow_chi2`` (the fitted share of direct light and the residual statistic, NaN where not tested),
@@ -299,6 +307,11 @@ class VideoPipeline:
     hull : shadow pixels inside the convex hull of a change blob become change (:func:`hull_fill`).
     misalignment : estimate the camera's shake from the calibration frames (:func:`estimate_jitter`) and add its
         variance at edges to the change test.
+    occlusion : the below-umbra shadow test of :func:`classify_scene` (False, True, or "outline": its pixels also
+        delimit the object's outline for the hull fill).
+    shadow_side : learn the direction from objects to their cast shadows (:class:`~.geometry.ShadowDirection`)
+        and give the far end of each shadow-like run swept in by the hull to the cast shadow
+        (:func:`~.geometry.shadow_side_split`).
     detector : "auto" (the project's Detector if importable, else :func:`classify_scene`), "detector" or "scene".
     method : the Detector's method when it is used.
     """
@@ -319,8 +332,8 @@ class VideoPipeline:
         enclosed_fraction: float = 0.05,
         hull: bool = True,
         misalignment: bool = True,
-        occlusion: bool | str = False,
-        shadow_side: bool = False,
+        occlusion: bool | str = "outline",
+        shadow_side: bool = True,
         detector: str = "scene",
         method: str = "noise_limited",
         shadow_options: dict | None = None,

@@ -163,9 +163,10 @@ class SceneShadowModel:
     min_ratio : a floor under the learned umbra's green ratio (None: none). A daylight shadow keeps the sky's share
         of the light, at least a few per cent of sun + sky; darker pixels (contact shadows under an object, where
         both lights are blocked, and dark objects) are not explained by the dual-illumination model (4.12).
-        On CDnet highway this floor sets the trade-off between dark cars reported as shadow and contact shadows
-        reported as change (bench/bench_cdnet.py: none F 0.80 / 13 % shadow->change, 0.02 F 0.83 / 30 %,
-        0.05 F 0.89 / 49 %).
+        The floor sets where the pipeline's below-umbra test and outline hull take over, so it trades dark cars
+        reported as shadow against contact shadows reported as change. The default 0.03 was chosen on the
+        FIRST half of CDnet highway's labelled frames only (``bench/bench_cdnet.py --choose``: the smallest
+        shadow share with F above all three peers there); the second half is reported, never used to choose.
     error_floor : smallest 1-sigma relative error of a learned ratio (compression, metamerism within a bin).
     prior_error : 1-sigma relative error of the prior alone (the sun/sky pair is a guess about this scene).
     """
@@ -188,7 +189,7 @@ class SceneShadowModel:
         margin_sigma: float = 3.0,
         error_floor: float = 0.05,
         prior_error: float = 0.15,
-        min_ratio: float | None = 0.02,
+        min_ratio: float | None = 0.03,
         max_samples: int = 20000,
         seed: int = 0,
     ):
