@@ -127,3 +127,39 @@ def test_outline_hull_keeps_the_objects_dark_face_and_frees_its_cast_shadow():
     assert (sided[30:33, 10:30] == LABEL_CHANGE).all()
     assert (sided[38:44, 10:30] == LABEL_SHADOW).all()
     assert details["cast"][38:44, 10:30].all() and not details["cast"][10:30].any()
+
+
+def test_pipeline_on_the_simulators_outdoor_shadows_learns_the_direction_and_costs_little():
+    """On simulated outdoor shadows (cards above a floor: no contact shadows, but a metamer object) the default
+    pipeline learns the light's shadow direction; its below-umbra test and shadow-side split report no more
+    shadow as change than the plain test and cost at most 3 points of F (the metamer object's far end is given
+    to the shadow: seeds 0, 3, 5 measured -1.6, -0.6, -1.8 points)."""
+    sim = pytest.importorskip("noise_shadow_ros.sim")
+    from noise_shadow_ros.core.scene.cdnet import ChangeCounts, count_change
+    from noise_shadow_ros.core.scene.pipeline import VideoPipeline
+
+    scene = sim.shadows_scene("i400_ccd", "outdoor", frames=40, size=(160, 120), seed=3)
+    empty = list(scene.background(16))
+    counts = {}
+    pipes = {}
+    for name, opts in (("default", {}), ("plain", {"occlusion": False, "shadow_side": False})):
+        pipe = VideoPipeline(transfer="linear", max_value=float(scene.camera.max_value), **opts)
+        pipe.calibrate(empty)
+        c = ChangeCounts()
+        for f in scene.frames():
+            labels = pipe.process(f.image)
+            gt = np.zeros(labels.shape, np.uint8)     # CDnet convention from the simulator's exact truth
+            gt[f.labels == 50] = 50
+            gt[f.labels == 170] = 170
+            gt[f.object_mask] = 255
+            c += count_change(labels == LABEL_CHANGE, gt)
+        counts[name], pipes[name] = c, pipe
+    az = math.radians(scene.light["azimuth_deg"])
+    away = np.array([-math.sin(az), -math.cos(az)])
+    k = int(np.argmax(np.abs(away)))
+    expected = [0, 0]
+    expected[k] = int(np.sign(away[k]))
+    assert pipes["default"].shadow_direction.axis == tuple(expected)
+    assert counts["default"].shadow_error <= counts["plain"].shadow_error
+    assert counts["default"].f_measure > counts["plain"].f_measure - 0.03
+    assert counts["default"].f_measure > 0.8
