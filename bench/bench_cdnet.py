@@ -34,6 +34,21 @@ change no longer reaches the cars' lower faces. Hence the changes: the below-umb
 object's outline for the hull ("outline"), and of the shadow-like run the hull sweeps in along the learned
 shadow direction (down, here), the end nearer the background than the object stays shadow ("side").
 
+Measured (``python bench/bench_cdnet.py --analysis``, this machine, 2 shared cores), P / R / F / shadow->change:
+
+| frames | ours | MOG2 | KNN | Cucchiara |
+|---|---|---|---|---|
+| first half (chosen) | 0.927 0.758 0.834 13.2 % | 0.541 0.810 0.649 54.3 % | 0.824 0.811 0.817 53.3 % | 0.767 0.869 0.815 50.9 % |
+| second half (reported) | 0.938 0.795 0.861 16.3 % | 0.843 0.751 0.794 67.7 % | 0.850 0.788 0.818 65.3 % | 0.769 0.877 0.819 64.4 % |
+| whole | 0.933 0.779 0.849 15.2 % | 0.669 0.778 0.719 62.8 % | 0.838 0.798 0.818 60.9 % | 0.768 0.873 0.817 59.5 % |
+
+fps: ours 16.5, MOG2 323, KNN 290, Cucchiara 211 (before this change ours was 0.922 0.759 0.833 30.4 % at 17.6
+fps on the whole). Both targets are met on each half. What is left (whole, ``--analysis``): 54,738 shadow pixels
+reported as change, 64 % by the hull fill (shadow-like runs split by column at the nearer end: where the car's
+dark face is longer than its shadow, part of the shadow goes with the car; stripes in the pictures), 22 % off the
+line at n > 0, 14 % below the umbra yet not the umbra's colour; 92 % lie within 10 px of the object. Dark cars
+remain reported as shadow (whole cars green in the labels): the metamerism no pixel test resolves.
+
 How each parameter was chosen
 - confidence 2 (shadow test), change_confidence 4 (change test), margin_sigma 3 (shadow candidates),
   ShadowDirection confidence 3: confidence levels (sigma), as the thesis's method has.
