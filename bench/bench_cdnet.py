@@ -95,7 +95,8 @@ def opencv_subtractor(kind: str):
 
 VARIANTS = {
     "ours": {},
-    "ours-thesis": {"hull": False, "enclosed_fraction": 0.0, "occlusion": False, "shadow_options": {"min_ratio": None}},
+    "ours-thesis": {"hull": False, "enclosed_fraction": 0.0, "occlusion": False, "shadow_side": False,
+                    "shadow_options": {"min_ratio": None}},
 }
 
 
