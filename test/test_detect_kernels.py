@@ -50,8 +50,9 @@ def both(noise, illuminant, reference, **options):
     detectors = {}
     for backend in ("numpy", "numba"):
         detectors[backend] = Detector(noise, illuminant, reference_frames=10, backend=backend, **options)
-    if detectors["numpy"].method == "noise_limited":  # no backend of its own: share its look-up tables (build time)
-        detectors["numba"]._classifiers["noise_limited"] = detectors["numpy"].classifier()
+    if detectors["numpy"].method == "noise_limited":  # share the look-up tables (their build time), not the code
+        assert detectors["numba"].classifier().backend == "numba"
+        detectors["numba"].classifier()._regions = detectors["numpy"].classifier()._regions
     for detector in detectors.values():
         detector.set_reference(reference)
     return detectors

@@ -200,8 +200,10 @@ class NoiseLimited(ShadowClassifier):
 
     name = "noise_limited"
 
-    def __init__(self, noise, illuminant, lines="interpolated", reference_frames=1, **region_options):
+    def __init__(self, noise, illuminant, lines="interpolated", reference_frames=1, *, backend: str = "numpy",
+                 **region_options):
         super().__init__(noise, illuminant, lines, reference_frames)
+        self.backend = backend  # "numpy" (this class's code, the reference) or "numba" (kernels.noise_limited_classify)
         self.lines = noise_limited_lines(illuminant, lines)
         self.region_options = region_options
         self._regions: dict[float, NoiseLimitedRegions] = {}
@@ -255,6 +257,15 @@ class NoiseLimited(ShadowClassifier):
         regions = self.regions(confidence)
         table = self._padded(regions)
         packed = self._packed(state, regions)
+        if self.backend == "numba":
+            from .kernels import noise_limited_classify
+
+            offset = np.broadcast_to(np.asarray(self.noise.offset, dtype=np.float32), (3,)).copy()
+            noise_limited_classify(comparison.reshape(-1, 3), np.ascontiguousarray(index, dtype=np.int64), packed,
+                                   offset, table.reshape(-1, 1), int(regions.grid + 1), out)
+            return out
+        if self.backend != "numpy":
+            raise ValueError(f"backend must be 'numba' or 'numpy', got {self.backend!r}")
         for start in range(0, index.size, _CHUNK):  # chunks keep the working arrays in cache
             part = index[start:start + _CHUNK]
             out[start:start + part.size] = self._classify_part(regions, table, packed, comparison, part)

@@ -245,7 +245,8 @@ class Detector:
         if method not in self._classifiers:
             cls = SHADOW_CLASSIFIERS[method]
             options = ({"offset_sigma": self.offset_noise, "demosaic_mixing": self.demosaic_mixing,
-                        "backend": self._backend} if method == "shadow_likelihood" else {})
+                        "backend": self._backend} if method == "shadow_likelihood"
+                       else {"backend": self._backend} if method == "noise_limited" else {})
             self._classifiers[method] = cls(self.noise_table, self.illuminant, self._lines, self.reference_frames,
                                             **options)
         return self._classifiers[method]

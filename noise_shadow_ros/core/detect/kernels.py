@@ -17,6 +17,8 @@ full-size temporary per operation, the kernels touch each pixel once.
 * :func:`shadow_likelihood_classify` -- :class:`~.classifiers.ShadowLikelihood`: darker test, the
   one-parameter fit of :func:`~.classifiers.shadow_fit`, and the demosaic-mixing retest of
   :meth:`~.classifiers.ShadowLikelihood._mixing_retest` with the 3x3 share range read from the sorted indices.
+* :func:`noise_limited_classify` -- :class:`~.classifiers.NoiseLimited`: the look-up of figure 5.3 and the
+  darker test, in one pass over the changed pixels.
 * :func:`scatter_outputs` -- labels, masks and the shadow-free image (4.20) from the indices.
 
 ``cache=True``: compiled code is cached next to this module (``__pycache__``), or, where that directory is
@@ -39,7 +41,7 @@ except ImportError:  # pragma: no cover - numba is an install requirement; the n
     njit = None
 
 __all__ = ["AVAILABLE", "BACKENDS", "resolve_backend", "changed_outside", "changed_full", "small_blob_keep",
-           "shadow_likelihood_classify", "scatter_outputs", "warm_up"]
+           "shadow_likelihood_classify", "noise_limited_classify", "scatter_outputs", "warm_up"]
 
 AVAILABLE = njit is not None
 BACKENDS = ("numba", "numpy")
@@ -434,6 +436,48 @@ def shadow_likelihood_classify(flat, index, pack, offset, bound, iterations, mix
 
 # ------------------------------------------------------------------------------------------ outputs
 @_jit
+def noise_limited_classify(flat, index, pack, offset, table, grid, out):
+    """:meth:`~.classifiers.NoiseLimited.classify` over the changed pixels ``index``: the region look-up of
+    figure 5.3 (the comparison's ``x = R/G``, ``y = B/G`` in the table of the reference pixel's line and
+    P_G level) and the darker test, with the operations of ``NoiseLimited._classify_part`` in its order.
+
+    ``flat`` (H*W, 3) image, ``pack`` the per-pixel (H*W, 8) float32 pack (scale x, offset x, scale y,
+    offset y, table slot, level index, reference intensity), ``offset`` (3,) float32 black level,
+    ``table`` the padded tables as an (N, 1) uint8 column, ``grid`` the padded grid size
+    ``g = regions.grid + 1``; ``out`` (M,) bool is set True where the pixel is shadow. The table cells of a
+    block of pixels are computed and prefetched before they are read (the tables are larger than the cache)."""
+    side = grid + 1
+    size = side * side
+    top = np.float32(grid)
+    m = index.size
+    cells = np.empty(_GATHER, dtype=np.int64)
+    levels = np.empty(_GATHER, dtype=np.float32)
+    darker = np.empty(_GATHER, dtype=np.bool_)
+    for start in range(0, m, _GATHER):
+        stop = min(start + _GATHER, m)
+        for k in range(start, stop):
+            i = index[k]
+            if k + _AHEAD < m:
+                _prefetch_row(pack, index[k + _AHEAD])
+            red = np.float32(flat[i, 0]) - offset[0]
+            green = np.float32(flat[i, 1]) - offset[1]
+            blue = np.float32(flat[i, 2]) - offset[2]
+            inv = _F1 / max(green, np.float32(0.25))
+            u = red * inv * pack[i, 0] - pack[i, 1]
+            v = blue * inv * pack[i, 2] - pack[i, 3]
+            col = np.int64(min(max(u, _F0), top))
+            row = np.int64(min(max(v, _F0), top))
+            cell = np.int64(pack[i, 4]) * size + row * side + col
+            cells[k - start] = cell
+            levels[k - start] = pack[i, 5]
+            darker[k - start] = (red + green + blue) < pack[i, 6]
+            _prefetch_row(table, cell)
+        for k in range(start, stop):
+            j = k - start
+            out[k] = darker[j] and np.float32(table[cells[j], 0]) >= levels[j]
+
+
+@_jit
 def scatter_outputs(index, shadow, invalid, reference, flat, labels, change_mask, shadow_mask, shadow_free):
     """Labels (0 / 50 / 170 / 255), masks and the shadow-free image (4.20) from the changed flat ``index``,
     its ``shadow`` flags and the ``invalid`` flat indices; ``labels`` and the masks arrive zeroed, and
@@ -484,6 +528,8 @@ def warm_up() -> float | None:
             changed_full(image, reference, inverse, np.float32(1.0), True, valid, out)
             shadow_likelihood_classify(image, index, pack, offset, np.float32(1.0), 1, True, np.float32(2.0), 3, 2,
                                        np.zeros(p, dtype=np.bool_))
+            noise_limited_classify(image, index, np.zeros((p, 8), np.float32), offset, np.zeros((4, 1), np.uint8), 1,
+                                   np.zeros(p, dtype=np.bool_))
             scatter_outputs(index, np.zeros(p, dtype=np.bool_), index[:0], image, image, np.zeros(p, np.uint8),
                             np.zeros(p, np.bool_), np.zeros(p, np.bool_), image.copy())
         small_blob_keep(index, 3, 1, 8)
