@@ -38,6 +38,12 @@ class ChangeReference:
 
     reference: np.ndarray
     inverse_sigma: np.ndarray
+    #: ``1 / sigma`` on every DN per channel (3, size) float32 and each reference pixel's noise index (P, 3)
+    #: uint8 or uint16 (:meth:`~.common.NoiseTable.index`): ``inverse_sigma[p, c] ==
+    #: inverse_sigma_table[c, level[p, c]]`` exactly, so the compiled full-frame test reads 3 or 6 bytes a
+    #: pixel for ``1 / sigma`` instead of 12 (None: not available)
+    inverse_sigma_table: np.ndarray | None = None
+    level: np.ndarray | None = None
     _cubes: dict = field(default_factory=dict, repr=False)
     _rows: np.ndarray | None = field(default=None, repr=False)
 
@@ -66,13 +72,20 @@ def prepare_change_reference(reference: np.ndarray, noise: NoiseTable, reference
                              raw_reference: np.ndarray | None = None) -> ChangeReference:
     """Precompute the change test's per-pixel bounds for one reference image (float32 (H, W, 3), black level
     subtracted, as ``noise`` is indexed). The comparison is later subtracted from ``raw_reference`` (the
-    reference before black-level subtraction, default ``reference``) so that raw images need no conversion."""
+    reference before black-level subtraction, default ``reference``) so that raw images need no conversion.
+    The per-DN table of ``1 / sigma`` and each pixel's index into it are kept for the compiled test."""
     if reference_frames < 1:
         raise ValueError(f"reference_frames must be >= 1, got {reference_frames!r}")
-    variance = noise.lookup(reference) * np.float32(1.0 + 1.0 / reference_frames)
+    factor = np.float32(1.0 + 1.0 / reference_frames)
+    level = noise.index(reference)
+    variance = noise.variance[np.arange(3), level] * factor  # = noise.lookup(reference) * factor
     inverse_sigma = (1.0 / np.sqrt(variance)).astype(np.float32)
     raw = reference if raw_reference is None else raw_reference
-    return ChangeReference(reference=np.ascontiguousarray(raw, dtype=np.float32), inverse_sigma=inverse_sigma)
+    # the same float32 operations on the same table entries as the per-pixel values above
+    table = np.ascontiguousarray((1.0 / np.sqrt(noise.variance * factor)).astype(np.float32))
+    level = np.ascontiguousarray(level.reshape(-1, 3), dtype=np.uint8 if noise.size <= 256 else np.uint16)
+    return ChangeReference(reference=np.ascontiguousarray(raw, dtype=np.float32), inverse_sigma=inverse_sigma,
+                           inverse_sigma_table=table, level=level)
 
 
 def _normalised_difference(state: ChangeReference, comparison: np.ndarray) -> np.ndarray:
@@ -223,7 +236,11 @@ def _changed_indices_numba(state, comparison, confidence, statistic, max_candida
             count, outside = kernels.changed_outside(inside, flat, state.rows(), bound, True, valid_flat, out)
             if outside <= max_candidates * pixels:
                 return out[:count]
-    count = kernels.changed_full(flat, reference, inverse_sigma, bound, chi_square, valid_flat, out)
+    if state.inverse_sigma_table is not None:
+        count = kernels.changed_full_table(flat, reference, state.level, state.inverse_sigma_table, bound,
+                                           chi_square, valid_flat, out)
+    else:
+        count = kernels.changed_full(flat, reference, inverse_sigma, bound, chi_square, valid_flat, out)
     return out[:count]
 
 

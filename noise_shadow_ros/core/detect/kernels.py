@@ -11,7 +11,8 @@ full-size temporary per operation, the kernels touch each pixel once.
   against the integer "surely unchanged" cube (SIMD, 1.5 ms at 1080p), one branch-free pass collects the
   pixels outside it and ``D^2`` is computed for those only; undecidable pixels are dropped; the changed
   flat indices go into a preallocated buffer.
-* :func:`changed_full` -- the same test on a float image (``D^2`` or the largest ``|z|`` on every pixel).
+* :func:`changed_full` -- the same test on a float image (``D^2`` or the largest ``|z|`` on every pixel);
+  :func:`changed_full_table` reads ``1 / sigma`` from the per-DN table instead (half the memory traffic).
 * :func:`small_blob_keep` -- which changed pixels survive the 9 px blob rule: connected components by
   union-find over the sorted changed indices alone (no frame-size label image).
 * :func:`shadow_likelihood_classify` -- :class:`~.classifiers.ShadowLikelihood`: darker test, the
@@ -40,7 +41,8 @@ try:
 except ImportError:  # pragma: no cover - numba is an install requirement; the numpy path still works without it
     njit = None
 
-__all__ = ["AVAILABLE", "BACKENDS", "resolve_backend", "changed_outside", "changed_full", "small_blob_keep",
+__all__ = ["AVAILABLE", "BACKENDS", "resolve_backend", "changed_outside", "changed_full", "changed_full_table",
+           "small_blob_keep",
            "shadow_likelihood_classify", "noise_limited_classify", "scatter_outputs", "warm_up"]
 
 AVAILABLE = njit is not None
@@ -167,6 +169,28 @@ def changed_full(comparison, reference, inverse_sigma, bound, chi_square, valid,
         z0 = (np.float32(comparison[p, 0]) - reference[p, 0]) * inverse_sigma[p, 0]
         z1 = (np.float32(comparison[p, 1]) - reference[p, 1]) * inverse_sigma[p, 1]
         z2 = (np.float32(comparison[p, 2]) - reference[p, 2]) * inverse_sigma[p, 2]
+        if chi_square:
+            changed = z0 * z0 + z1 * z1 + z2 * z2 > bound
+        else:
+            changed = (abs(z0) > bound) | (abs(z1) > bound) | (abs(z2) > bound)
+        out[count] = p
+        count += changed
+    return count
+
+
+@_jit
+def changed_full_table(comparison, reference, level, table, bound, chi_square, valid, out):
+    """:func:`changed_full` with ``1 / sigma`` read from the per-DN ``table`` (3, size) at ``level`` (P, 3),
+    the reference's noise index (:meth:`~.common.NoiseTable.index`, uint8 or uint16): the same values as
+    the per-pixel array with a third of its memory traffic (the test is bound by memory, not arithmetic)."""
+    count = 0
+    check_valid = valid.shape[0] > 0
+    for p in range(comparison.shape[0]):
+        if check_valid and not valid[p]:
+            continue
+        z0 = (np.float32(comparison[p, 0]) - reference[p, 0]) * table[0, level[p, 0]]
+        z1 = (np.float32(comparison[p, 1]) - reference[p, 1]) * table[1, level[p, 1]]
+        z2 = (np.float32(comparison[p, 2]) - reference[p, 2]) * table[2, level[p, 2]]
         if chi_square:
             changed = z0 * z0 + z1 * z1 + z2 * z2 > bound
         else:
@@ -526,6 +550,9 @@ def warm_up() -> float | None:
                 changed_outside(np.zeros(p, np.uint8), image, np.ones((p, 6), np.float32), np.float32(1.0), True, valid,
                                 out)
             changed_full(image, reference, inverse, np.float32(1.0), True, valid, out)
+            for level_type in (np.uint8, np.uint16):
+                changed_full_table(image, reference, np.zeros((p, 3), level_type), np.ones((3, 4), np.float32),
+                                   np.float32(1.0), True, valid, out)
             shadow_likelihood_classify(image, index, pack, offset, np.float32(1.0), 1, True, np.float32(2.0), 3, 2,
                                        np.zeros(p, dtype=np.bool_))
             noise_limited_classify(image, index, np.zeros((p, 8), np.float32), offset, np.zeros((4, 1), np.uint8), 1,
