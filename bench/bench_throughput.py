@@ -17,20 +17,23 @@ p99 under 15 ms. The machine is shared (2 cores): numbers vary with its load.
     source scripts/dev-env.sh && python bench/bench_throughput.py [--json] [--seconds 10] [--sizes 640x480,1920x1080]
     python bench/bench_throughput.py --baseline     # the same graph with a relay instead: transport alone
 
-Measured on Jazzy once the shared-memory profile really loads there (FASTRTPS_DEFAULT_PROFILES_FILE; load
-average 0.6-0.8, 10 s at 30 Hz, received / sent, latency median / p99):
+Measured on Jazzy (load average 0.4-0.6, 10 s at 30 Hz; received / sent, latency to the labels' publication
+median / p99, the node's and the core's time per frame). Before the compiled kernels (numba) the core took
+26-27 ms a 1080p frame and the node dropped frames; with them:
 
-==========================  ===========================  =============================
-graph                       640x480                      1920x1080
-==========================  ===========================  =============================
-relay, best-effort camera   300/300, 4.7 / 7.9 ms        300/300, 21.2 / 29.1 ms
-node, best-effort camera    300/300, 9.9 / 14.6 ms       279/300, 49.5 / 86.2 ms
-node, reliable camera       300/300, 10.0 / 19.4 ms      266/300, 48.7 / 89.8 ms
-==========================  ===========================  =============================
+==========================  ================================  =====================================
+graph                       640x480                           1920x1080
+==========================  ================================  =====================================
+relay, best-effort camera*  300/300, 4.7 / 7.9 ms             300/300, 21.2 / 29.1 ms             
+node, reliable camera       300/300, 4.7 / 8.6-12.0 ms, 3 ms  300/300, 18.8-19.7 / 28.0-30.1 ms, 12 ms
+node, best-effort camera    300/300, 4.7 / 7.1 ms, 3 ms       300/300, 21.6 / 39.1 ms, 15 ms
+==========================  ================================  =====================================
 
-Best-effort delivery no longer loses frames (it lost 70-90 % before the profile loaded); at 1080p the node is
-CPU-bound (26-27 ms core, 28-31 ms per frame in the node on 2 shared cores), so with depth 1 it skips to the
-newest frame. The node's ``qos: best_available`` default stays (best effort for a best-effort camera, reliable
+Most of the 1080p latency is the transport of a 6 MB image (publish() alone takes 4-5 ms; the labels' DDS
+receipt comes 1-2 ms after their publication and the callback here 1-2 ms later). * The relay (``--baseline``)
+was measured before, to the callback here: transport alone.
+
+The node's ``qos: best_available`` default stays (best effort for a best-effort camera, reliable
 for a reliable one; both measured), and so does ``ImageSubscription``'s best-effort start: a plain
 ``best_available`` subscription made before a best-effort camera appears resolves to reliable and never receives
 ("incompatible QoS ... RELIABILITY"; the relay here uses ``ImageSubscription`` for that reason).
