@@ -18,6 +18,7 @@ import pytest
 from noise_shadow_ros.core.detect import Detector, changed_indices, prepare_change_reference
 from noise_shadow_ros.core.detect import kernels
 from noise_shadow_ros.core.detect.common import NoiseTable
+from noise_shadow_ros.core.detect.change import ChangeReference
 from noise_shadow_ros.core.detect.postfilter import remove_small_blobs_indices
 
 pytestmark = pytest.mark.skipif(not kernels.AVAILABLE, reason="numba is not installed")
@@ -167,6 +168,22 @@ def test_changed_indices_kernel_equals_numpy(dtype, statistic):
                 a = changed_indices(state, comparison, k, statistic, valid=mask)
                 b = changed_indices(state, comparison, k, statistic, valid=mask, backend="numba")
                 assert b.dtype == np.int64 and np.array_equal(a, b), (spread, k)
+
+
+def test_change_state_keeps_the_per_dn_table_and_a_hand_made_state_falls_back_to_numpy():
+    rng = np.random.default_rng(3)
+    noise = NoiseTable(FlatNoise())
+    reference = rng.uniform(5, 250, (20, 30, 3)).astype(np.float32)
+    state = prepare_change_reference(reference, noise, reference_frames=4)
+    # the table at each pixel's noise index is the per-pixel 1/sigma, value for value
+    looked_up = state.inverse_sigma_table[np.arange(3), state.level.reshape(reference.shape)]
+    assert state.level.dtype == np.uint8 and np.array_equal(looked_up, state.inverse_sigma)
+    comparison = np.rint(np.clip(reference + rng.normal(0, 6, reference.shape), 0, 255)).astype(np.float32)
+    bare = ChangeReference(reference=state.reference, inverse_sigma=state.inverse_sigma)
+    for k in (0.5, 2.0):
+        a = changed_indices(state, comparison, k)
+        assert np.array_equal(a, changed_indices(state, comparison, k, backend="numba"))
+        assert np.array_equal(a, changed_indices(bare, comparison, k, backend="numba"))
 
 
 @pytest.mark.parametrize("shape", [(1, 17), (17, 1), (9, 13), (40, 61)])

@@ -170,9 +170,9 @@ def changed_indices(state: ChangeReference, comparison: np.ndarray, confidence: 
     """
     if statistic not in CHANGE_TESTS:
         raise ValueError(f"change test must be one of {sorted(CHANGE_TESTS)}, got {statistic!r}")
-    if backend == "numba":
+    if backend == "numba" and state.inverse_sigma_table is not None:  # else (a hand-made state): numpy
         return _changed_indices_numba(state, comparison, confidence, statistic, max_candidates, valid)
-    if backend != "numpy":
+    if backend not in ("numba", "numpy"):
         raise ValueError(f"backend must be 'numba' or 'numpy', got {backend!r}")
     index = _changed_indices_numpy(state, comparison, confidence, statistic, max_candidates)
     if valid is not None:
@@ -217,7 +217,6 @@ def _changed_indices_numba(state, comparison, confidence, statistic, max_candida
         comparison = comparison.astype(np.float32)  # as the reference code computes it
     flat = np.ascontiguousarray(comparison).reshape(-1, 3)
     reference = state.reference.reshape(-1, 3)
-    inverse_sigma = state.inverse_sigma.reshape(-1, 3)
     valid_flat = _NO_MASK if valid is None else np.ascontiguousarray(valid, dtype=bool).reshape(-1)
     out = np.empty(pixels, dtype=np.int64)
     chi_square = statistic == "chi_square"
@@ -236,11 +235,8 @@ def _changed_indices_numba(state, comparison, confidence, statistic, max_candida
             count, outside = kernels.changed_outside(inside, flat, state.rows(), bound, True, valid_flat, out)
             if outside <= max_candidates * pixels:
                 return out[:count]
-    if state.inverse_sigma_table is not None:
-        count = kernels.changed_full_table(flat, reference, state.level, state.inverse_sigma_table, bound,
-                                           chi_square, valid_flat, out)
-    else:
-        count = kernels.changed_full(flat, reference, inverse_sigma, bound, chi_square, valid_flat, out)
+    count = kernels.changed_full(flat, reference, state.level, state.inverse_sigma_table, bound, chi_square,
+                                 valid_flat, out)
     return out[:count]
 
 

@@ -236,7 +236,6 @@ class NoiseLimited(ShadowClassifier):
         key = regions.confidence
         if key not in state["packed"]:
             slot = regions.slot(state["line"], state["green"])  # the line's table in the reference's tier
-            g = regions.grid + 2
             sx = regions.scale[slot, 0]
             sy = regions.scale[slot, 1]
             pack = np.zeros((len(slot), 8), dtype=np.float64)  # pixel-major, 32 bytes a pixel

@@ -11,8 +11,8 @@ full-size temporary per operation, the kernels touch each pixel once.
   against the integer "surely unchanged" cube (SIMD, 1.5 ms at 1080p), one branch-free pass collects the
   pixels outside it and ``D^2`` is computed for those only; undecidable pixels are dropped; the changed
   flat indices go into a preallocated buffer.
-* :func:`changed_full` -- the same test on a float image (``D^2`` or the largest ``|z|`` on every pixel);
-  :func:`changed_full_table` reads ``1 / sigma`` from the per-DN table instead (half the memory traffic).
+* :func:`changed_full` -- the same test on a float image (``D^2`` or the largest ``|z|`` on every pixel),
+  ``1 / sigma`` read from the per-DN table at each reference pixel's noise index.
 * :func:`small_blob_keep` -- which changed pixels survive the 9 px blob rule: connected components by
   union-find over the sorted changed indices alone (no frame-size label image).
 * :func:`shadow_likelihood_classify` -- :class:`~.classifiers.ShadowLikelihood`: darker test, the
@@ -41,8 +41,7 @@ try:
 except ImportError:  # pragma: no cover - numba is an install requirement; the numpy path still works without it
     njit = None
 
-__all__ = ["AVAILABLE", "BACKENDS", "resolve_backend", "changed_outside", "changed_full", "changed_full_table",
-           "small_blob_keep",
+__all__ = ["AVAILABLE", "BACKENDS", "resolve_backend", "changed_outside", "changed_full", "small_blob_keep",
            "shadow_likelihood_classify", "noise_limited_classify", "scatter_outputs", "warm_up"]
 
 AVAILABLE = njit is not None
@@ -156,33 +155,13 @@ def changed_outside(inside, comparison, rows, bound, chi_square, valid, out):
 
 
 @_jit
-def changed_full(comparison, reference, inverse_sigma, bound, chi_square, valid, out):
+def changed_full(comparison, reference, level, table, bound, chi_square, valid, out):
     """Change test computed on every pixel (float images, or integer ones when most pixels lie outside the
     cube): ``D^2 > bound`` (``chi_square``) or ``max_c |z_c| > bound`` (``"any_channel"``, ``bound = k``),
-    ``z_c = (C_c - R_c) / sigma_c`` in float32. Writes the changed, decidable flat indices into ``out``
-    and returns their count."""
-    count = 0
-    check_valid = valid.shape[0] > 0
-    for p in range(comparison.shape[0]):
-        if check_valid and not valid[p]:
-            continue
-        z0 = (np.float32(comparison[p, 0]) - reference[p, 0]) * inverse_sigma[p, 0]
-        z1 = (np.float32(comparison[p, 1]) - reference[p, 1]) * inverse_sigma[p, 1]
-        z2 = (np.float32(comparison[p, 2]) - reference[p, 2]) * inverse_sigma[p, 2]
-        if chi_square:
-            changed = z0 * z0 + z1 * z1 + z2 * z2 > bound
-        else:
-            changed = (abs(z0) > bound) | (abs(z1) > bound) | (abs(z2) > bound)
-        out[count] = p
-        count += changed
-    return count
-
-
-@_jit
-def changed_full_table(comparison, reference, level, table, bound, chi_square, valid, out):
-    """:func:`changed_full` with ``1 / sigma`` read from the per-DN ``table`` (3, size) at ``level`` (P, 3),
-    the reference's noise index (:meth:`~.common.NoiseTable.index`, uint8 or uint16): the same values as
-    the per-pixel array with a third of its memory traffic (the test is bound by memory, not arithmetic)."""
+    ``z_c = (C_c - R_c) / sigma_c`` in float32, with ``1 / sigma`` read from the per-DN ``table`` (3, size)
+    at ``level`` (P, 3), the reference's noise index (:attr:`.change.ChangeReference.level`, uint8 or uint16):
+    the same values as the per-pixel array with a third of its memory traffic. Writes the changed, decidable
+    flat indices into ``out`` and returns their count."""
     count = 0
     check_valid = valid.shape[0] > 0
     for p in range(comparison.shape[0]):
@@ -538,7 +517,6 @@ def warm_up() -> float | None:
         t0 = time.perf_counter()
         p = 6
         reference = np.full((p, 3), 10.0, dtype=np.float32)
-        inverse = np.ones((p, 3), dtype=np.float32)
         valid = np.ones(p, dtype=np.bool_)
         out = np.empty(p, dtype=np.int64)
         pack = np.ones((p, 16), dtype=np.float32)
@@ -549,10 +527,9 @@ def warm_up() -> float | None:
             if dtype is not np.float32:
                 changed_outside(np.zeros(p, np.uint8), image, np.ones((p, 6), np.float32), np.float32(1.0), True, valid,
                                 out)
-            changed_full(image, reference, inverse, np.float32(1.0), True, valid, out)
             for level_type in (np.uint8, np.uint16):
-                changed_full_table(image, reference, np.zeros((p, 3), level_type), np.ones((3, 4), np.float32),
-                                   np.float32(1.0), True, valid, out)
+                changed_full(image, reference, np.zeros((p, 3), level_type), np.ones((3, 4), np.float32),
+                             np.float32(1.0), True, valid, out)
             shadow_likelihood_classify(image, index, pack, offset, np.float32(1.0), 1, True, np.float32(2.0), 3, 2,
                                        np.zeros(p, dtype=np.bool_))
             noise_limited_classify(image, index, np.zeros((p, 8), np.float32), offset, np.zeros((4, 1), np.uint8), 1,
