@@ -69,6 +69,7 @@ How each parameter was chosen
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import sys
 import time
@@ -83,6 +84,7 @@ sys.path.insert(0, str(ROOT))
 from noise_shadow_ros.core.scene.baselines import CucchiaraHSV  # noqa: E402
 from noise_shadow_ros.core.scene.cdnet import GT_SHADOW, GT_MOTION, CDnetSequence, ChangeCounts, count_change  # noqa: E402
 from noise_shadow_ros.core.scene.pipeline import VideoPipeline  # noqa: E402
+from noise_shadow_ros.core.scene.scene_shadow import SceneShadowModel  # noqa: E402
 
 DEFAULT_SEQUENCE = ROOT.parent / "shared" / "data" / "cdnet2014" / "highway"
 
@@ -129,11 +131,48 @@ def shadow_error_sources(details: dict, labels: np.ndarray, gt: np.ndarray, into
         into.setdefault(k, []).append(green[m][::4])
 
 
+# pipeline settings that act after calibration (a variant differing only in these, and in the shadow model's
+# options, is the calibrated base pipeline copied, its shadow model re-learned from the same warm-up frames:
+# the same state as calibrating it from scratch, without repeating the scene noise estimate)
+POST_CALIBRATION = {"occlusion": lambda v: v, "shadow_side": bool, "hull": bool, "enclosed_fraction": float,
+                    "hull_min_area": int}
+
+
+def build_pipelines(variants: dict, options: dict | None, warm_frames: list) -> tuple[dict, float]:
+    """Calibrated pipelines, one per variant (``{name: extra options}``) on top of ``options``; returns them and
+    the seconds the base calibration took."""
+    options = dict(options or {})
+    base = VideoPipeline(transfer="srgb", **options)
+    t0 = time.perf_counter()
+    base.calibrate(warm_frames)
+    calibration_seconds = time.perf_counter() - t0
+    pipelines = {}
+    for name, extra in variants.items():
+        merged = {**options, **extra}
+        if "shadow_options" in options and "shadow_options" in extra:
+            merged["shadow_options"] = {**options["shadow_options"], **extra["shadow_options"]}
+        if not set(extra) <= set(POST_CALIBRATION) | {"shadow_options"}:
+            pipelines[name] = VideoPipeline(transfer="srgb", **merged)
+            pipelines[name].calibrate(warm_frames)
+            continue
+        pipe = copy.deepcopy(base)
+        for key, value in extra.items():
+            if key != "shadow_options":
+                setattr(pipe, key, POST_CALIBRATION[key](value))
+        if "shadow_options" in extra:
+            pipe.shadow = SceneShadowModel(max_value=pipe.max_value, **merged["shadow_options"])
+            for frame in warm_frames:   # as VideoPipeline.calibrate learns them
+                pipe.shadow.update(pipe.linear(pipe.encoded(frame)), pipe.background.background, pipe.noise)
+        pipelines[name] = pipe
+    return pipelines, calibration_seconds
+
+
 def run(sequence: CDnetSequence, max_frames: int | None = None, calibration: int | None = None, options=None,
-        variants: dict | None = None, analysis: bool = False):
+        variants: dict | None = None, analysis: bool = False, stride: int = 1):
     labelled = sequence.labelled_indices()
     if max_frames:
         labelled = labelled[:max_frames]
+    labelled = labelled[::max(1, int(stride))]
     warmup = sequence.unlabelled_indices()
     if calibration:
         warmup = warmup[-calibration:]
@@ -145,17 +184,9 @@ def run(sequence: CDnetSequence, max_frames: int | None = None, calibration: int
 
     # --- ours: chart-free calibration on the warm-up frames
     warm_frames = [sequence.image(i) for i in warmup]
-    pipelines = {}
-    for name, extra in variants.items():
-        merged = {**(options or {}), **extra}
-        if "shadow_options" in (options or {}) and "shadow_options" in extra:
-            merged["shadow_options"] = {**options["shadow_options"], **extra["shadow_options"]}
-        pipelines[name] = VideoPipeline(transfer="srgb", **merged)
-        t0 = time.perf_counter()
-        pipelines[name].calibrate(warm_frames)
-        if name == "ours":
-            calibration_seconds = time.perf_counter() - t0
-    pipeline = pipelines["ours"]
+    pipelines, calibration_seconds = build_pipelines({"ours": {}, **variants}, options, warm_frames)
+    pipelines = {name: pipelines[name] for name in variants}
+    pipeline = pipelines.get("ours") or next(iter(pipelines.values()))
     pipeline.keep_details = analysis
     sources: dict = {}
     fixed_reference = np.round(pipeline.transfer.encode(pipeline.background.background, 255.0)).astype(np.uint8)
@@ -304,6 +335,123 @@ def choose(sequence: CDnetSequence, options: dict, grid: dict | None = None) -> 
     return chosen, results
 
 
+# The inherited parameters (set by earlier sessions without a record of the data): each at about half and double
+# its value, or the nearest values the model accepts. name: (where, current value, low, high); where "shadow" is
+# a SceneShadowModel option, "pipeline" a VideoPipeline one.
+SENSITIVITY = {
+    "chroma_tolerance": ("shadow", 0.12, 0.06, 0.24),
+    "chroma_tolerance_depth": ("shadow", 0.25, 0.125, 0.5),
+    "depth_quantile": ("shadow", 0.05, 0.025, 0.1),
+    "error_floor": ("shadow", 0.05, 0.025, 0.1),
+    "prior_error": ("shadow", 0.15, 0.075, 0.3),
+    "borrow": ("shadow", 300.0, 150.0, 600.0),
+    "darkest": ("shadow", 0.01, 0.005, 0.02),
+    "lightest": ("shadow", 0.92, 0.85, 0.96),      # 1 - lightest: the least darkening, 8 % -> 15 % / 4 %
+    "deep": ("shadow", 0.7, 0.5, 0.85),            # must stay in (darkest, lightest]
+    "grid": ("shadow", 12, 6, 24),
+    "extent": ("shadow", 1.2, 0.6, 2.4),
+    "histogram_bins": ("shadow", 96, 48, 192),
+    "forgetting": ("shadow", 0.01, 0.005, 0.02),
+    "hull_min_area": ("pipeline", 30, 15, 60),
+    "enclosed_fraction": ("pipeline", 0.05, 0.025, 0.1),
+}
+
+
+def setting(name: str, value) -> dict:
+    """The variant options that set one SENSITIVITY parameter to ``value``."""
+    where, current, *_ = SENSITIVITY[name]
+    value = type(current)(value)
+    return {"shadow_options": {name: value}} if where == "shadow" else {name: value}
+
+
+def _merge(*variants: dict) -> dict:
+    out: dict = {}
+    for v in variants:
+        for k, x in v.items():
+            out[k] = {**out.get(k, {}), **x} if k == "shadow_options" else x
+    return out
+
+
+def _half_scores(per_frame: dict, labelled: list, seconds: dict) -> dict:
+    halves = split_results(per_frame, labelled, seconds)
+    for part in halves.values():
+        part.pop("frames", None)
+    return halves
+
+
+def sensitivity(sequence: CDnetSequence, options: dict, stride: int = 4, names: list | None = None,
+                max_frames: int | None = None) -> dict:
+    """Each SENSITIVITY parameter at its low and high value, one at a time, every ``stride``-th labelled frame:
+    per variant the first- and second-half F and shadow share, the targets on each half, and per parameter
+    whether it matters (a target flips on either half, or F moves by more than 0.01 there) and, if it does, the
+    value chosen on the FIRST half only (the --choose rule: the smallest shadow share among the parameter's
+    values whose F there is above all three peers'; ties: higher F)."""
+    names = list(SENSITIVITY) if names is None else names
+    variants = {"ours": {}}
+    for name in names:
+        _, current, low, high = SENSITIVITY[name]
+        variants[f"{name}={low}"] = setting(name, low)
+        variants[f"{name}={high}"] = setting(name, high)
+    _, per_frame, _, _, _, labelled, seconds, _ = run(sequence, max_frames, None, options, variants, stride=stride)
+    halves = _half_scores(per_frame, labelled, seconds)
+    rows, params = {}, {}
+    for v in variants:
+        rows[v] = {}
+        for part in ("first_half", "second_half", "whole"):
+            t = _targets(halves[part], v)
+            rows[v][part] = {"f_measure": halves[part][v]["f_measure"],
+                             "shadow_as_change": halves[part][v]["shadow_as_change"],
+                             "f_above_all_peers": t["f_above_all_peers"],
+                             "shadow_at_most_half_best_peer": t["shadow_at_most_half_best_peer"]}
+            rows[v][part]["targets_hold"] = t["f_above_all_peers"] and t["shadow_at_most_half_best_peer"]
+    base = rows["ours"]
+    for name in names:
+        _, current, low, high = SENSITIVITY[name]
+        keys = [f"{name}={low}", f"{name}={high}"]
+        matters = any(_moved(rows[k], base) for k in keys)
+        entry = {"current": current, "low": low, "high": high, "matters": bool(matters)}
+        if matters:
+            candidates = {current: "ours", low: keys[0], high: keys[1]}
+            first = halves["first_half"]
+            best_f = max(first[k]["f_measure"] for k in ("MOG2", "KNN", "Cucchiara"))
+            eligible = [v for v, k in candidates.items() if first[k]["f_measure"] > best_f] or list(candidates)
+            entry["chosen"] = min(eligible, key=lambda v: (round(first[candidates[v]]["shadow_as_change"], 3),
+                                                           -first[candidates[v]]["f_measure"]))
+        params[name] = entry
+    peers = {part: {k: halves[part][k] for k in ("MOG2", "KNN", "Cucchiara")} for part in halves}
+    return {"stride": stride, "frames": len(labelled), "variants": rows, "parameters": params, "peers": peers}
+
+
+def _moved(row: dict, base: dict) -> bool:
+    """A target flips on either half, or F there moves by more than 0.01."""
+    return any(abs(row[h]["f_measure"] - base[h]["f_measure"]) > 0.01
+               or row[h]["f_above_all_peers"] != base[h]["f_above_all_peers"]
+               or row[h]["shadow_at_most_half_best_peer"] != base[h]["shadow_at_most_half_best_peer"]
+               for h in ("first_half", "second_half"))
+
+
+def print_sensitivity(result: dict) -> None:
+    print(f"sensitivity: every {result['stride']}th labelled frame ({result['frames']} frames); F / shadow->change "
+          f"on each half; 'both' = both targets hold on that half; * = F moved > 0.01 or a target flipped")
+    for part in ("first_half", "second_half"):
+        p = result["peers"][part]
+        print(f"  peers {part.replace('_', ' ')}: best F {max(v['f_measure'] for v in p.values()):.3f}, "
+              f"half the best shadow share {50 * min(v['shadow_as_change'] for v in p.values()):.1f} %")
+    print(f"| {'variant':32s} | first half F | shadow | both | second half F | shadow | both |")
+    print(f"|{'-' * 34}|---|---|---|---|---|---|")
+    base = result["variants"]["ours"]
+    for v, r in result["variants"].items():
+        a, b = r["first_half"], r["second_half"]
+        moved = v != "ours" and _moved(r, base)
+        label = ("current settings" if v == "ours" else v) + (" *" if moved else "")
+        print(f"| {label:32s} | {a['f_measure']:.3f} | {100 * a['shadow_as_change']:5.1f} % | "
+              f"{'yes' if a['targets_hold'] else 'no'} | {b['f_measure']:.3f} | {100 * b['shadow_as_change']:5.1f} % | "
+              f"{'yes' if b['targets_hold'] else 'no'} |")
+    for name, e in result["parameters"].items():
+        print(f"  {name:24s} {e['current']} (tried {e['low']}, {e['high']}): "
+              + (f"matters; first-half choice {e['chosen']}" if e["matters"] else "does not matter"))
+
+
 def _print_table(results: dict, fps: dict | None = None) -> None:
     print(f"{'method':16s} {'precision':>9s} {'recall':>7s} {'F':>7s} {'shadow->change':>15s} {'fps':>7s}")
     for m, r in results.items():
@@ -349,6 +497,14 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sequence", type=Path, default=DEFAULT_SEQUENCE)
     parser.add_argument("--frames", type=int, default=None, help="score only the first N labelled frames")
+    parser.add_argument("--stride", type=int, default=None,
+                        help="process and score every K-th labelled frame only (default 1; 4 with --sensitivity)")
+    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                        help="set one of the --sensitivity parameters for ours (repeatable)")
+    parser.add_argument("--sensitivity", action="store_true",
+                        help="each inherited parameter at about half and double its value, one at a time")
+    parser.add_argument("--only", default=None,
+                        help="with --sensitivity: comma-separated parameter names (default all)")
     parser.add_argument("--calibration", type=int, default=None, help="use only the last N warm-up frames")
     parser.add_argument("--confidence", type=float, default=2.0)
     parser.add_argument("--change-confidence", type=float, default=4.0)
@@ -375,6 +531,21 @@ def main(argv=None) -> int:
         return 0
     sequence = CDnetSequence(args.sequence)
     options = {"confidence": args.confidence, "change_confidence": args.change_confidence}
+    for item in args.set:
+        name, _, value = item.partition("=")
+        if name not in SENSITIVITY or not value:
+            raise SystemExit(f"bench_cdnet: --set {item!r}: expected NAME=VALUE with NAME one of {sorted(SENSITIVITY)}")
+        options = _merge(options, setting(name, value))
+    if args.sensitivity:
+        names = None if args.only is None else [n.strip() for n in args.only.split(",") if n.strip()]
+        unknown = sorted(set(names or []) - set(SENSITIVITY))
+        if unknown:
+            raise SystemExit(f"bench_cdnet: --only: unknown parameters {unknown}; known: {sorted(SENSITIVITY)}")
+        result = sensitivity(sequence, options, args.stride or 4, names, args.frames)
+        print_sensitivity(result)
+        if args.json:
+            print(json.dumps({"sensitivity": result}))
+        return 0
     if args.choose:
         grid = {k: v for k, v in CHOICE_GRID.items() if args.grid is None or args.grid in k}
         chosen, scores = choose(sequence, options, grid)
@@ -388,7 +559,7 @@ def main(argv=None) -> int:
         options["occlusion"] = {"off": False, "on": True, "outline": "outline"}[args.occlusion]
     variants = VARIANTS if args.ablation else {"ours": {}}
     results, per_frame, keep, pipeline, cal_s, labelled, seconds, sources = run(
-        sequence, args.frames, args.calibration, options, variants, analysis=args.analysis)
+        sequence, args.frames, args.calibration, options, variants, analysis=args.analysis, stride=args.stride or 1)
     print(f"CDnet {sequence.name}: {len(labelled)} labelled frames ({labelled[0]}..{labelled[-1]}), "
           f"calibration on {pipeline.stats.calibration_frames} warm-up frames in {cal_s:.1f} s; "
           f"classifier {pipeline.stats.detector}, occlusion {pipeline.occlusion!r}")

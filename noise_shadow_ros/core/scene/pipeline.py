@@ -154,6 +154,7 @@ def classify_scene(
     details: dict | None = None,
     occlusion: bool | str = False,
     shadow_axis: tuple[int, int] | None = None,
+    hull_min_area: int = 30,
 ) -> np.ndarray:
     """Labels (H, W) uint8 — 0 unchanged, 50 shadow, 170 unknown (saturated or black reference), 255 change — of
     a linear image against a linear shadow-free reference, from a ``TemporalNoise`` and a ``ShadowLineModel``.
@@ -167,7 +168,7 @@ def classify_scene(
     when it is the umbra's colour at a lower level, ``I = a B r`` with ``a`` in (0, 1] fitted and the residual
     inside the same chi-square(2) bound -- the dual-illumination model (4.12) with part of the ambient light
     blocked too, as under a car (a contact shadow). ``occlusion="outline"``: those pixels still delimit the
-    object's outline for the hull fill. ``shadow_axis`` (an image axis ``(dy, dx)``, from
+    object's outline for the hull fill (of change blobs of at least ``hull_min_area`` px). ``shadow_axis`` (an image axis ``(dy, dx)``, from
     :class:`~.geometry.ShadowDirection`): shadow-like pixels the hull swept in that lie at the far end of their
     run along it (:func:`~.geometry.shadow_side_split`) stay shadow.
 
@@ -253,9 +254,9 @@ def classify_scene(
                 # pixels below the umbra still delimit the object's outline (its own darkest parts and the
                 # contact shadow both lie at its edge); inside that hull, any shadow-like pixel is the object's
                 outline = size_filter(change | occluded_map, enclosed_fraction=enclosed_fraction)
-                change = change | (hull_fill(outline, shadow) & shadow)
+                change = change | (hull_fill(outline, shadow, hull_min_area) & shadow)
             else:
-                change = hull_fill(change, shadow)
+                change = hull_fill(change, shadow, hull_min_area)
             if shadow_axis is not None:
                 # the hull swept in shadow-like pixels; those nearer the background beyond the object (along
                 # the learned shadow direction) than the object's sure change behind them are its cast shadow
@@ -305,6 +306,7 @@ class VideoPipeline:
     gain_compensation : divide out a global per-channel gain per frame (auto-exposure; :meth:`compensate_gain`).
     enclosed_fraction : fill holes of the change mask enclosed by change up to this share of the image.
     hull : shadow pixels inside the convex hull of a change blob become change (:func:`hull_fill`).
+    hull_min_area : the smallest change blob (px) whose hull is filled.
     misalignment : estimate the camera's shake from the calibration frames (:func:`estimate_jitter`) and add its
         variance at edges to the change test.
     occlusion : the below-umbra shadow test of :func:`classify_scene` (False, True, or "outline": its pixels also
@@ -331,6 +333,7 @@ class VideoPipeline:
         gain_compensation: bool = True,
         enclosed_fraction: float = 0.05,
         hull: bool = True,
+        hull_min_area: int = 30,
         misalignment: bool = True,
         occlusion: bool | str = "outline",
         shadow_side: bool = True,
@@ -353,6 +356,7 @@ class VideoPipeline:
         self.gain_compensation = bool(gain_compensation)
         self.enclosed_fraction = float(enclosed_fraction)
         self.hull = bool(hull)
+        self.hull_min_area = int(hull_min_area)
         self.misalignment = bool(misalignment)
         self.occlusion = occlusion
         self.shadow_side = bool(shadow_side)
@@ -467,7 +471,8 @@ class VideoPipeline:
                                     self.change_confidence, self.reference_frames, self.pixel_variance,
                                     self.postfilter, self.max_value, self.enclosed_fraction, self.hull,
                                     self.jitter_px, details=self.last_details, occlusion=self.occlusion,
-                                    shadow_axis=self.shadow_direction.axis if self.shadow_side else None)
+                                    shadow_axis=self.shadow_direction.axis if self.shadow_side else None,
+                                    hull_min_area=self.hull_min_area)
             if self.shadow_side:
                 self.shadow_direction.update(labels == LABEL_CHANGE, labels == LABEL_SHADOW)
             self.stats.detector = "classify_scene"
