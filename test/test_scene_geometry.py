@@ -163,3 +163,18 @@ def test_pipeline_on_the_simulators_outdoor_shadows_learns_the_direction_and_cos
     assert counts["default"].shadow_error <= counts["plain"].shadow_error
     assert counts["default"].f_measure > counts["plain"].f_measure - 0.03
     assert counts["default"].f_measure > 0.8
+
+
+def test_hull_min_area_sets_which_blobs_have_their_hull_filled():
+    """A small object: a 20 px ring of sure change around 16 px of shadow-coloured pixels (on the line). Its hull
+    is filled when the ring is at least ``hull_min_area`` px, and not otherwise."""
+    ref = np.full((30, 30, 3), 160.0, np.float32)
+    img = ref.copy()
+    umbra = ref[0, 0] * _FixedRatio.ratio
+    img[10:16, 10:16] = (230.0, 60.0, 40.0)            # the ring (6 x 6 less its 4 x 4 inside): 20 px
+    img[11:15, 11:15] = umbra + 0.4 * (ref[0, 0] - umbra)
+    kw = dict(change_confidence=4.0, postfilter=True, hull=True)
+    small = classify_scene(img, ref, _FlatNoise(), _FixedRatio(), hull_min_area=15, **kw)
+    large = classify_scene(img, ref, _FlatNoise(), _FixedRatio(), hull_min_area=30, **kw)
+    assert (small[10:16, 10:16] == LABEL_CHANGE).all()
+    assert (large[11:15, 11:15] == LABEL_SHADOW).all() and (large[10, 10:16] == LABEL_CHANGE).all()
