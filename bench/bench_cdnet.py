@@ -134,31 +134,52 @@ def shadow_error_sources(details: dict, labels: np.ndarray, gt: np.ndarray, into
 # pipeline settings that act after calibration (a variant differing only in these, and in the shadow model's
 # options, is the calibrated base pipeline copied, its shadow model re-learned from the same warm-up frames:
 # the same state as calibrating it from scratch, without repeating the scene noise estimate)
-POST_CALIBRATION = {"occlusion": lambda v: v, "shadow_side": bool, "hull": bool, "enclosed_fraction": float,
-                    "hull_min_area": int}
+def _set_rate(pipe, value):
+    pipe.background_rate = pipe.background.rate = float(value)
+
+
+POST_CALIBRATION = {
+    "occlusion": lambda p, v: setattr(p, "occlusion", v),
+    "shadow_side": lambda p, v: setattr(p, "shadow_side", bool(v)),
+    "hull": lambda p, v: setattr(p, "hull", bool(v)),
+    "enclosed_fraction": lambda p, v: setattr(p, "enclosed_fraction", float(v)),
+    "hull_min_area": lambda p, v: setattr(p, "hull_min_area", int(v)),
+    "background_rate": _set_rate,
+    "refresh_windows": lambda p, v: setattr(p, "refresh_windows", int(v)),
+    "direction_forgetting": lambda p, v: setattr(p.shadow_direction, "forgetting", float(v)),
+}
+
+
+# of those, the ones VideoPipeline's constructor does not take (set on the built pipeline)
+_SET_AFTER = {"refresh_windows", "direction_forgetting"}
+
+
+def _make_pipeline(settings: dict) -> VideoPipeline:
+    pipe = VideoPipeline(transfer="srgb", **{k: v for k, v in settings.items() if k not in _SET_AFTER})
+    for key in _SET_AFTER & set(settings):
+        POST_CALIBRATION[key](pipe, settings[key])
+    return pipe
 
 
 def build_pipelines(variants: dict, options: dict | None, warm_frames: list) -> tuple[dict, float]:
     """Calibrated pipelines, one per variant (``{name: extra options}``) on top of ``options``; returns them and
     the seconds the base calibration took."""
     options = dict(options or {})
-    base = VideoPipeline(transfer="srgb", **options)
+    base = _make_pipeline(options)
     t0 = time.perf_counter()
     base.calibrate(warm_frames)
     calibration_seconds = time.perf_counter() - t0
     pipelines = {}
     for name, extra in variants.items():
-        merged = {**options, **extra}
-        if "shadow_options" in options and "shadow_options" in extra:
-            merged["shadow_options"] = {**options["shadow_options"], **extra["shadow_options"]}
+        merged = _merge(options, extra)
         if not set(extra) <= set(POST_CALIBRATION) | {"shadow_options"}:
-            pipelines[name] = VideoPipeline(transfer="srgb", **merged)
+            pipelines[name] = _make_pipeline(merged)     # e.g. noise_window: calibrated from scratch
             pipelines[name].calibrate(warm_frames)
             continue
         pipe = copy.deepcopy(base)
         for key, value in extra.items():
             if key != "shadow_options":
-                setattr(pipe, key, POST_CALIBRATION[key](value))
+                POST_CALIBRATION[key](pipe, value)
         if "shadow_options" in extra:
             pipe.shadow = SceneShadowModel(max_value=pipe.max_value, **merged["shadow_options"])
             for frame in warm_frames:   # as VideoPipeline.calibrate learns them
@@ -354,6 +375,13 @@ SENSITIVITY = {
     "forgetting": ("shadow", 0.01, 0.005, 0.02),
     "hull_min_area": ("pipeline", 30, 15, 60),
     "enclosed_fraction": ("pipeline", 0.05, 0.025, 0.1),
+    "max_samples": ("shadow", 20000, 10000, 40000),
+    # time constants (frames of memory), set before any scoring: background 50, shadow direction 100, the
+    # scene noise's window (8 frames) and its refresh (every 8 windows)
+    "background_rate": ("pipeline", 0.02, 0.01, 0.04),
+    "direction_forgetting": ("pipeline", 0.01, 0.005, 0.02),
+    "noise_window": ("pipeline", 8, 4, 16),
+    "refresh_windows": ("pipeline", 8, 4, 16),
 }
 
 
