@@ -271,6 +271,15 @@ class DetectionNode(LifecycleBase):
                                  parameter_set=self._set.name if self._set else "", **self._settings())
         return DetectionSession(self._noise, self._illuminant, config, camera=self._camera)
 
+    def _warm_up_kernels(self) -> None:
+        """Compile (first run after an install, about 8 s) or load (about 0.4 s) the detector's compiled
+        kernels once per process, and say so when it is slow enough to be noticed."""
+        from noise_shadow_ros.core.detect import kernels
+
+        seconds = kernels.warm_up()
+        if seconds is not None and seconds >= 2.0:
+            self.get_logger().info(f"detection kernels compiled in {seconds:.1f} s (cached for later starts)")
+
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Load and check the profiles, build the detector, read the reference image, create the publishers.
 
@@ -281,6 +290,7 @@ class DetectionNode(LifecycleBase):
 
         try:
             self._load_profiles()
+            self._warm_up_kernels()
             self._session = self._new_session()
             self._reference_from_file = bool(self.value("reference_image"))
         except Exception as exc:  # ProfileError, ValueError, OSError: say why and stay unconfigured
