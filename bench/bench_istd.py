@@ -61,12 +61,14 @@ Measured (``python bench/bench_istd.py``, this machine). Gain I/B (linear R G B)
 What fails and why: (1) the lit background is reported as change (41-66 %): this pair is NOT sRGB plus one global
 gain -- on the mask's non-shadow pixels (diagnostic only) the apparent linear green gain falls from 3.9 at dark
 references to 1.5 at bright ones (the two shots went through different tone curves, or the response is not sRGB),
-so no global gain fits and the noise-bounded change test sees the residual. (2) With the assumed 2 DN the change
-test is tighter than the pair's own spread (misalignment, compression), and the upper, near-white part of the
-shadow on the board fails the shadow test (off the line by more than 2 sigma): 32 % of the true shadow reported
-as change; with the pair's spread as the noise, 7 %. (3) The pipeline's median gain is biased by the 38 % of the
-image in shadow and halves the recall. (4) Cucchiara with its default thresholds rejects most of this shadow
-(bluer and more saturated than the lit board: tau_S) and calls it change.
+so no global gain fits and the noise-bounded change test sees the residual. (2) That background change is one
+blob around the whole scene, and the post-filter (enclosed holes, outline hull) then turns shadow into change:
+with the assumed 2 DN, of the true shadow reported as change (31-32 %) about 84 % had passed the shadow test and
+was swept in by the post-filter, 16 % failed the shadow test itself (mostly ``n`` clipped at 1: barely darker).
+With the pair's own spread (misalignment, compression) as the noise, 7 % of the true shadow is reported as
+change. (3) The pipeline's median gain is biased by the 38 % of the image in shadow and halves the recall. (4) Cucchiara with its
+default thresholds passes the value and saturation tests on 90 % / 98 % of the true shadow but the hue test
+(60 degrees) on 23 % only: the shadowed board is near-white, its hue is unstable.
 """
 from __future__ import annotations
 
