@@ -102,10 +102,9 @@ def test_shadow_free_output_is_closer_to_the_original_than_the_shadow_image(resu
         assert s["mae_relit"] < 8.0, (name, s)
 
 
-def test_the_known_failure_is_the_background_not_the_shadow(result):
-    """Recorded, not endorsed: this pair is not sRGB + one global gain (the apparent green gain falls from about
-    3.9 at dark references to 1.5 at bright ones), so much of the lit background is reported as change (41-63 %)
-    whatever the gain estimate. If this starts failing, the bench's docstring and the README need the new figure."""
+def test_the_pair_is_not_one_global_gain_apart(result):
+    """Why much of the lit background is reported as change (41-63 %, bench_istd's table): this pair is not sRGB +
+    one global gain -- on the truth's lit pixels (a diagnostic only) the apparent green gain falls from about 3.9
+    at dark references to 1.5 at bright ones. A property of the data, asserted so the explanation stays true."""
     levels = [g for *_, g in result["diagnostic_green_gain_by_level"]]
     assert levels[0] > 1.5 * levels[-1]
-    assert result["methods"]["ours (learned, pair noise)"]["background_as_change"] > 0.2
