@@ -10,6 +10,8 @@ of the worst frames (by errors and by shadow pixels reported as change) go to ``
 
     python bench/bench_cdnet.py [--sequence DIR] [--frames N] [--analysis] [--pictures DIR] [--json]
     python bench/bench_cdnet.py --choose [--grid NAME]     # the first-half choice grid (prints the choice)
+    python bench/bench_cdnet.py --sensitivity [--stride K] [--only NAME,...]   # inherited parameters x 1/2, x 2
+    python bench/bench_cdnet.py --set NAME=VALUE ...       # ours with one of those parameters set
 
 ``--analysis`` breaks the shadow pixels reported as change down by cause; ``--ablation`` adds "ours-thesis"
 (the thesis's size filter only: no hole or hull filling, no umbra floor, no below-umbra test).
@@ -34,7 +36,8 @@ change no longer reaches the cars' lower faces. Hence the changes: the below-umb
 object's outline for the hull ("outline"), and of the shadow-like run the hull sweeps in along the learned
 shadow direction (down, here), the end nearer the background than the object stays shadow ("side").
 
-Measured (``python bench/bench_cdnet.py --analysis``, this machine, 2 shared cores), P / R / F / shadow->change:
+Measured (``python bench/bench_cdnet.py --analysis``, this machine, 2 shared cores), P / R / F / shadow->change,
+before the sensitivity study's re-choice (background rate 0.02, noise window 8):
 
 | frames | ours | MOG2 | KNN | Cucchiara |
 |---|---|---|---|---|
@@ -42,8 +45,10 @@ Measured (``python bench/bench_cdnet.py --analysis``, this machine, 2 shared cor
 | second half (reported) | 0.938 0.795 0.861 16.3 % | 0.843 0.751 0.794 67.7 % | 0.850 0.788 0.818 65.3 % | 0.769 0.877 0.819 64.4 % |
 | whole | 0.933 0.779 0.849 15.2 % | 0.669 0.778 0.719 62.8 % | 0.838 0.798 0.818 60.9 % | 0.768 0.873 0.817 59.5 % |
 
-fps: ours 16.5, MOG2 323, KNN 290, Cucchiara 211 (before this change ours was 0.922 0.759 0.833 30.4 % at 17.6
-fps on the whole). Both targets are met on each half. What is left (whole, ``--analysis``): 54,738 shadow pixels
+fps: ours 16.5, MOG2 323, KNN 290, Cucchiara 211 (before the umbra change ours was 0.922 0.759 0.833 30.4 % at 17.6
+fps on the whole). Both targets are met on each half. With the re-chosen background rate 0.01 and noise window 16
+(``--sensitivity --stride 1 --only background_rate``, ours F / shadow->change; the peers are unchanged): first half
+0.843 / 12.5 %, second half 0.860 / 16.0 %, whole 0.852 / 14.7 %. What is left (whole, ``--analysis``): 54,738 shadow pixels
 reported as change, 64 % by the hull fill (shadow-like runs split by column at the nearer end: where the car's
 dark face is longer than its shadow, part of the shadow goes with the car; stripes in the pictures), 22 % off the
 line at n > 0, 14 % below the umbra yet not the umbra's colour; 92 % lie within 10 px of the object. Dark cars
@@ -57,14 +62,75 @@ How each parameter was chosen
   among the variants whose F is above all three peers' there). First half, shadow share / F: off+0.02 (the old
   default) 22.7 % / 0.822, outline+0.02 20.8 % / 0.831, outline+side+0.02 9.4 % / 0.811 (F below KNN's 0.817),
   outline+side+0.03 13.2 % / 0.834 (chosen), outline+side+0.05 15.9 % / 0.850, off+0.03 32.1 % / 0.852.
-- transfer sRGB: the CDnet frames' stated encoding (not fitted).
-- forgetting 0.01 (shadow model, shadow direction), background rate 0.02: time constants (100 and 50 frames),
-  set before any scoring and not varied; the scene noise window (8 frames) likewise.
-- size filter 9 px (thesis 5.7), hull minimum blob 30 px, enclosed-hole fill 5 % of the image, the shadow
-  model's chroma tolerances (0.12 + 0.25 |log g|), depth quantile 0.05, error floor 0.05, prior error 0.15,
-  borrow 300, green-ratio window [0.01, 0.92], deep 0.7, grid 12 x 1.2: inherited from earlier sessions of
-  issue #10, whose commits do not say on what data they were set; they were not re-chosen here, so they may
-  carry tuning on this sequence (the next step: re-choose them on the first half or the simulator).
+- transfer sRGB: the CDnet frames' stated encoding (not fitted). Size filter 9 px: the thesis's (5.7).
+- The settings inherited from earlier sessions of issue #10 without a record of the data they were set on (the
+  shadow model's chroma tolerances 0.12 + 0.25 |log g|, depth quantile 0.05, error floor 0.05, prior error 0.15,
+  borrow 300, green-ratio window [0.01, 0.92], deep 0.7, grid 12 x 1.2, histogram bins 96, sample cap 20000,
+  forgetting 0.01; the pipeline's hull minimum blob 30 px and enclosed-hole fill 5 %; the time constants: background
+  rate, shadow-direction forgetting 0.01, noise window and its refresh every 8 windows) were each tried at about
+  half and double (``--sensitivity``, table below), one at a time. A parameter *matters* when a target flips on
+  either half or F there moves by more than 0.01. None of the shadow-model or post-filter settings matters: across
+  all 32 of their variants F moves by at most 0.007 and the shadow share by at most 2.4 points (error floor 0.1,
+  lower) on either half, and both targets hold on both halves in every one -- the result does not hinge on them, and
+  they are kept. Two time constants matter: background rate 0.04 (was 0.02) costs 0.016 of first-half F (0.818, just
+  above KNN's 0.817), and noise window 4 (was 8) adds 0.015 to second-half F with 23.4 % shadow ->change there (16.3
+  % at 8). Both were re-chosen on the first half by the ``--choose`` rule among their three values. Background rate:
+  0.01 (12.6 % / 0.842 against 13.2 % / 0.834 at 0.02), adopted. Noise window: the rule picks 16 (13.0 % / 0.835
+  against 13.2 % / 0.834 at 8, a 0.2-point call), NOT adopted: the window is also the shortest calibration the
+  pipeline accepts (``noise-shadow video --calibration 8``, its tests), and with 16 the CDnet slice test (48 warm-up
+  frames: 3 windows, not 6) fell to F 0.808 below its bound; with rate 0.01 the window 16 would add 0.001 on the
+  first half and lose 0.001 on the second (0.843 / 12.5 %, 0.860 / 16.0 %). The new defaults (rate 0.01, window 8):
+  first half 0.842 / 12.6 %, second half 0.861 / 16.0 %, whole 0.853 / 14.8 % (before: 0.834 / 13.2 %, 0.861 / 16.3
+  %, 0.849 / 15.2 %); second-half F did not move. Re-checked around the new defaults (last rows below): the rate no
+  longer matters (0.005: +0.002 / +0.005 F, -0.4 / -0.3 points; the rule would take 0.005, 0.4 points less, but by
+  the criterion above the rate no longer matters, so the search stops there); the window still does only through
+  window 4's second half (F +0.017 with 23.4 % shadow->change), and the rule again prefers 16 by 0.1 point (not
+  adopted, as above). Rate 0.02 there gives the old figures to the digit (the variant machinery's check: a copied,
+  re-set pipeline scores as one built with those settings). Stride 4 (every 4th labelled frame processed, so every
+  time constant spans 4 times the video) reads ours 0.839 / 11.2 % and 0.857 / 12.8 % with the old settings: the
+  rows below compare variants at the same stride, not with the full-run figures.
+
+Sensitivity (``python bench/bench_cdnet.py --sensitivity``: every 4th labelled frame, 308 frames, peers there:
+best F 0.815 / 0.820 and half the best shadow share 24.5 % / 32.4 % on the first / second half; rows marked
+"stride 1" from ``--sensitivity --stride 1 --only NAME``, all 1231 frames, peers 0.817 / 0.819 and 25.5 % / 32.2 %).
+F / shadow->change / both targets hold, on the first half (where choices are made) and the second (reported):
+
+| variant (settings before the re-choice) | first half | second half |
+|---|---|---|
+| current settings | 0.839 11.2 % yes | 0.857 12.8 % yes |
+| chroma_tolerance 0.06 / 0.24 | 0.840 10.8 % yes / 0.838 11.9 % yes | 0.859 12.3 % yes / 0.853 13.8 % yes |
+| chroma_tolerance_depth 0.125 / 0.5 | 0.840 10.8 % yes / 0.838 12.3 % yes | 0.860 12.0 % yes / 0.853 14.0 % yes |
+| depth_quantile 0.025 / 0.1 | 0.838 11.2 % yes / 0.843 11.4 % yes | 0.857 12.8 % yes / 0.857 13.0 % yes |
+| error_floor 0.025 / 0.1 | 0.841 11.9 % yes / 0.832 9.5 % yes | 0.857 13.3 % yes / 0.853 11.3 % yes |
+| prior_error 0.075 / 0.3 | 0.840 11.4 % yes / 0.838 10.7 % yes | 0.856 13.0 % yes / 0.856 12.5 % yes |
+| borrow 150 / 600 | 0.839 11.3 % yes / 0.838 11.1 % yes | 0.857 13.0 % yes / 0.856 12.7 % yes |
+| darkest 0.005 / 0.02 | 0.839 11.1 % yes / 0.840 12.1 % yes | 0.857 12.9 % yes / 0.854 13.5 % yes |
+| lightest 0.85 / 0.96 | 0.839 11.2 % yes / 0.839 11.2 % yes | 0.857 12.8 % yes / 0.857 12.8 % yes |
+| deep 0.5 / 0.85 | 0.839 11.2 % yes / 0.840 10.5 % yes | 0.856 12.8 % yes / 0.858 12.6 % yes |
+| grid 6 / 24 | 0.845 11.6 % yes / 0.840 11.5 % yes | 0.860 12.0 % yes / 0.855 13.1 % yes |
+| extent 0.6 / 2.4 | 0.840 11.5 % yes / 0.845 11.6 % yes | 0.855 13.1 % yes / 0.860 12.0 % yes |
+| histogram_bins 48 / 192 | 0.838 11.6 % yes / 0.839 11.2 % yes | 0.855 13.2 % yes / 0.857 12.9 % yes |
+| forgetting 0.005 / 0.02 | 0.840 11.3 % yes / 0.838 11.1 % yes | 0.858 12.8 % yes / 0.856 12.8 % yes |
+| max_samples 10000 / 40000 | 0.839 11.2 % yes / 0.839 11.2 % yes | 0.857 12.9 % yes / 0.857 12.9 % yes |
+| hull_min_area 15 / 60 | 0.839 11.3 % yes / 0.838 11.2 % yes | 0.857 12.9 % yes / 0.856 12.8 % yes |
+| enclosed_fraction 0.025 / 0.1 | 0.839 11.2 % yes / 0.839 11.2 % yes | 0.857 12.8 % yes / 0.857 12.8 % yes |
+| direction_forgetting 0.005 / 0.02 | 0.839 11.2 % yes / 0.839 11.2 % yes | 0.857 12.8 % yes / 0.857 12.8 % yes |
+| refresh_windows 4 / 16 | 0.836 10.7 % yes / 0.840 12.6 % yes | 0.856 12.5 % yes / 0.860 13.1 % yes |
+| noise_window 4 / 16 | 0.859 14.7 % yes / 0.843 12.4 % yes | 0.874 13.7 % yes / 0.863 14.4 % yes |
+| stride 1: current settings | 0.834 13.2 % yes | 0.861 16.3 % yes |
+| stride 1: error_floor 0.025 / 0.1 | 0.837 13.6 % yes / 0.828 10.8 % yes | 0.861 16.8 % yes / 0.859 14.3 % yes |
+| stride 1: grid 6 / 24 | 0.836 12.9 % yes / 0.833 13.1 % yes | 0.861 15.9 % yes / 0.859 16.7 % yes |
+| stride 1: background_rate 0.01 / 0.04 | 0.842 12.6 % yes / **0.818** 14.2 % yes | 0.861 16.0 % yes / 0.857 17.5 % yes |
+| stride 1: noise_window 4 / 16 | 0.835 14.1 % yes / 0.835 13.0 % yes | **0.876 23.4 %** yes / 0.857 15.9 % yes |
+| stride 1, rate 0.01 and window 16 | 0.843 12.5 % yes | 0.860 16.0 % yes |
+| stride 1, the new defaults (rate 0.01, window 8) | 0.842 12.6 % yes | 0.861 16.0 % yes |
+| stride 1, new defaults: background_rate 0.005 / 0.02 | 0.844 12.2 % yes / 0.834 13.2 % yes | 0.866 15.7 % yes / 0.861 16.3 % yes |
+| stride 1, new defaults: noise_window 4 / 16 | 0.844 13.5 % yes / 0.843 12.5 % yes | **0.878 23.4 %** yes / 0.860 16.0 % yes |
+
+(grid 6 = extent 2.4 and grid 24 = extent 0.6 to the digit: the same bin width, the outer bins empty.
+``lightest``, ``enclosed_fraction`` and the direction's forgetting change nothing to the digit; likely, not
+checked: the 3-sigma darkening margin already rejects candidates lighter than ~0.85 of the road, no enclosed
+hole lies between 2.5 and 10 % of the image, and the learned direction does not flip.)
 """
 from __future__ import annotations
 
@@ -376,9 +442,9 @@ SENSITIVITY = {
     "hull_min_area": ("pipeline", 30, 15, 60),
     "enclosed_fraction": ("pipeline", 0.05, 0.025, 0.1),
     "max_samples": ("shadow", 20000, 10000, 40000),
-    # time constants (frames of memory), set before any scoring: background 50, shadow direction 100, the
-    # scene noise's window (8 frames) and its refresh (every 8 windows)
-    "background_rate": ("pipeline", 0.02, 0.01, 0.04),
+    # time constants (frames of memory): background 100 (re-chosen: was 50), shadow direction 100, the scene
+    # noise's window (8 frames) and its refresh (every 8 windows)
+    "background_rate": ("pipeline", 0.01, 0.005, 0.02),
     "direction_forgetting": ("pipeline", 0.01, 0.005, 0.02),
     "noise_window": ("pipeline", 8, 4, 16),
     "refresh_windows": ("pipeline", 8, 4, 16),

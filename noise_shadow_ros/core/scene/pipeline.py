@@ -295,10 +295,13 @@ class VideoPipeline:
     max_value : full scale of the input (255 for 8-bit).
     confidence : the shadow test's confidence level (sigma) — the method's parameter (thesis 5.3).
     change_confidence : the change test's own, stricter level (SPEC section 4); None: ``confidence``.
-    noise_window : frames per window of the scene noise estimator.
+    noise_window : frames per window of the scene noise estimator (also the shortest calibration).
     prefilter_sigma : Gaussian pre-filter (px) of the encoded frames before anything else (0: none); the noise is
         estimated after it, so the noise model matches what detection sees.
-    background_rate : running-average weight of unchanged pixels in the self-updating background (0: fixed).
+    background_rate : running-average weight of unchanged pixels in the self-updating background (0: fixed;
+        1/rate frames of memory). 0.01 (was 0.02): re-chosen on the FIRST half of CDnet highway's labelled frames
+        only (``bench/bench_cdnet.py --sensitivity``: of 0.01, 0.02, 0.04 the smallest shadow share with F above
+        all three peers there); the second half is reported, never used to choose.
     learn_shadows : keep learning shadow ratios while detecting (dynamic calibration).
     dynamic_variance : also track each pixel's own variance in the background (waving trees) and add it to the
         change test's noise.
@@ -326,7 +329,7 @@ class VideoPipeline:
         change_confidence: float | None = 4.0,
         noise_window: int = 8,
         prefilter_sigma: float = 0.0,
-        background_rate: float = 0.02,
+        background_rate: float = 0.01,
         learn_shadows: bool = True,
         dynamic_variance: bool = True,
         postfilter: bool = True,
