@@ -1,7 +1,6 @@
 """Bag I/O: rosbag2's MCAP layout, independent readers, truncated and broken files, rosbag2-written bags."""
 from __future__ import annotations
 
-import os
 import re
 import signal
 import subprocess

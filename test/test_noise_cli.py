@@ -4,7 +4,6 @@ from __future__ import annotations
 import json
 
 import cv2
-import numpy as np
 import pytest
 
 from noise_shadow_ros.cli import main
