@@ -97,7 +97,12 @@ class SelfUpdatingBackground:
             # the scene's global drift (light, exposure) seen at unchanged pixels is applied to the pixels that
             # keep their value (shadow, change), so they do not fall behind a slow ramp
             with np.errstate(divide="ignore", invalid="ignore"):
-                drift = np.nanmedian(frame[unchanged] / np.maximum(self.background[unchanged], 1e-3), axis=0)
+                ratio = frame[unchanged] / np.maximum(self.background[unchanged], 1e-3)
+                ratio = np.ascontiguousarray(ratio.T)         # one contiguous row per channel
+                if ratio.shape[1] >= 600 and not np.isnan(ratio).any():
+                    drift = np.median(ratio, axis=1)          # what nanmedian computes when nothing is NaN
+                else:
+                    drift = np.nanmedian(ratio, axis=1)
             if np.all(np.isfinite(drift)):
                 kept = ~unchanged
                 self.background[kept] *= (1.0 + self.rate * (drift - 1.0)).astype(np.float32)

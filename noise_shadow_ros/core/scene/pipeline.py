@@ -72,7 +72,9 @@ def size_filter(change: np.ndarray, blob_area: int = 9, hole_area: int = 9, encl
         small = np.flatnonzero(st[:, cv2.CC_STAT_AREA] <= blob_area)
         small = small[small > 0]
         if small.size:
-            mask[np.isin(lab, small)] = 0
+            drop = np.zeros(n, bool)
+            drop[small] = True
+            mask[drop[lab]] = 0
     if hole_area > 0:
         inv = (1 - mask).astype(np.uint8)
         n, lab, st, _ = cv2.connectedComponentsWithStats(inv, connectivity=4)
@@ -83,7 +85,9 @@ def size_filter(change: np.ndarray, blob_area: int = 9, hole_area: int = 9, encl
         holes = np.flatnonzero((area < hole_area) & (~border | (area < 9)))
         holes = holes[holes > 0]
         if holes.size:
-            mask[np.isin(lab, holes)] = 1
+            fill = np.zeros(n, bool)
+            fill[holes] = True
+            mask[fill[lab]] = 1
     return mask.astype(bool)
 
 
@@ -267,7 +271,9 @@ def classify_scene(
         shadow &= ~change
     labels[shadow] = LABEL_SHADOW
     labels[change] = LABEL_CHANGE
-    invalid = np.any(reference >= 0.98 * max_value, axis=2) | np.all(reference <= 0.5, axis=2)
+    high = reference >= 0.98 * max_value
+    low = reference <= 0.5
+    invalid = (high[..., 0] | high[..., 1] | high[..., 2]) | (low[..., 0] & low[..., 1] & low[..., 2])
     labels[invalid & (labels != LABEL_UNCHANGED)] = LABEL_UNKNOWN
     if details is not None:
         details.setdefault("change_size", change)
@@ -490,7 +496,9 @@ class VideoPipeline:
                 d = linear - reference
                 excess = np.maximum(d * d - _noise_variance(self.noise, reference), 0.0)
                 rate = self.background_rate
-                self.pixel_variance[still] += rate * (excess[still] - self.pixel_variance[still])
+                # the running average at unchanged pixels only (same arithmetic as indexing them, whole-image)
+                step = rate * (excess - self.pixel_variance)
+                np.add(self.pixel_variance, step, out=self.pixel_variance, where=still[..., None])
             self.background.update(linear, labels)
         if self.noise_estimator.update(encoded) and self.noise_estimator.windows % self.refresh_windows == 0:
             self.encoded_noise = self.noise_estimator.model()   # keep the noise model current (thesis 6.2.1)
@@ -503,12 +511,13 @@ class VideoPipeline:
     def compensate_gain(self, linear: np.ndarray, reference: np.ndarray) -> np.ndarray:
         """Divide out a global per-channel gain (camera auto-exposure, a cloud over the sun): the median of
         ``I / B`` over well-exposed pixels, most of which show the static scene."""
-        ok = np.all((reference > 2.0) & (reference < 0.95 * self.max_value), axis=2)
+        well = (reference > 2.0) & (reference < 0.95 * self.max_value)
+        ok = well[..., 0] & well[..., 1] & well[..., 2]
         if np.count_nonzero(ok) < 100:
             return linear
         step = max(1, int(np.sqrt(ok.size / 20000)))
         ratio = linear[::step, ::step][ok[::step, ::step]] / reference[::step, ::step][ok[::step, ::step]]
-        gain = np.median(ratio, axis=0)
+        gain = np.median(np.ascontiguousarray(ratio.T), axis=1)   # per channel, each a contiguous row
         if not np.all(np.isfinite(gain)) or np.any(gain <= 0):
             return linear
         self.last_gain = gain

@@ -257,13 +257,15 @@ class SceneShadowModel:
         if image.shape != background.shape or image.ndim != 3 or image.shape[2] != 3:
             raise ValueError(f"image {image.shape} and background {background.shape} must both be (H, W, 3)")
         log_ratio = np.log(np.maximum(image, 1e-3) / np.maximum(background, 1e-3))
-        ok = np.all(background > 1.0, axis=2) & np.all(background < self.max_value * 0.98, axis=2)
+        inside = (background > 1.0) & (background < self.max_value * 0.98)
+        ok = inside[..., 0] & inside[..., 1] & inside[..., 2]
         if noise is not None:
             for c in range(3):
                 sigma = np.hypot(noise.sigma_temporal(c, background[..., c]), noise.sigma_temporal(c, image[..., c]))
                 ok &= background[..., c] - image[..., c] > self.margin_sigma * sigma
         else:
-            ok &= np.all(image < background, axis=2)
+            darker = image < background
+            ok &= darker[..., 0] & darker[..., 1] & darker[..., 2]
         green = log_ratio[..., 1]
         ok &= (green >= np.log(self.darkest)) & (green <= np.log(self.lightest))
         if mask is not None:

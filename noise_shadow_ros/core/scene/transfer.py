@@ -337,6 +337,7 @@ class TabulatedNoise:
 
     def sigma_temporal(self, channel, value):
         c = channel if not isinstance(channel, str) else list(self.channels).index(channel)
-        index = np.asarray(value, dtype=np.float32) * np.float32(self._scale) + np.float32(0.5)
-        index = np.clip(index, 0, self.table.shape[1] - 1).astype(np.int32)
-        return self.table[int(c)][index]
+        index = np.asarray(value, dtype=np.float32) * np.float32(self._scale)
+        index += np.float32(0.5)
+        np.clip(index, 0, self.table.shape[1] - 1, out=index)
+        return self.table[int(c)].take(index.astype(np.int32))
