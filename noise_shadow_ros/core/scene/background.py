@@ -105,7 +105,8 @@ class SelfUpdatingBackground:
                     drift = np.nanmedian(ratio, axis=1)
             if np.all(np.isfinite(drift)):
                 kept = ~unchanged
-                self.background[kept] *= (1.0 + self.rate * (drift - 1.0)).astype(np.float32)
+                np.multiply(self.background, (1.0 + self.rate * (drift - 1.0)).astype(np.float32),
+                            out=self.background, where=kept[..., None])
         weight = np.zeros(labels.shape, np.float32)
         weight[unchanged] = self.rate
         if self.change_rate > 0:

@@ -52,11 +52,18 @@ def chi_square_bound(confidence: float, dof: int) -> float:
     return float(stats.chi2.isf(math.erfc(float(confidence) / math.sqrt(2.0)), int(dof)))
 
 
-def _noise_variance(noise, image: np.ndarray) -> np.ndarray:
+def _noise_sigma(noise, image: np.ndarray) -> np.ndarray:
+    """The temporal noise sigma of every pixel and channel (H, W, 3) float32."""
     out = np.empty(image.shape, np.float32)
     for c in range(image.shape[2]):
-        out[..., c] = np.asarray(noise.sigma_temporal(c, image[..., c]), dtype=np.float32) ** 2
+        out[..., c] = np.asarray(noise.sigma_temporal(c, image[..., c]), dtype=np.float32)
     return out
+
+
+def _noise_variance(noise, image: np.ndarray, sigma: np.ndarray | None = None) -> np.ndarray:
+    """The temporal noise variance (H, W, 3) float32, from ``sigma`` (:func:`_noise_sigma`) when given."""
+    sigma = _noise_sigma(noise, image) if sigma is None else sigma
+    return sigma**2
 
 
 def size_filter(change: np.ndarray, blob_area: int = 9, hole_area: int = 9, enclosed_fraction: float = 0.0) -> np.ndarray:
@@ -159,6 +166,8 @@ def classify_scene(
     occlusion: bool | str = False,
     shadow_axis: tuple[int, int] | None = None,
     hull_min_area: int = 30,
+    reference_sigma: np.ndarray | None = None,
+    image_sigma: np.ndarray | None = None,
 ) -> np.ndarray:
     """Labels (H, W) uint8 — 0 unchanged, 50 shadow, 170 unknown (saturated or black reference), 255 change — of
     a linear image against a linear shadow-free reference, from a ``TemporalNoise`` and a ``ShadowLineModel``.
@@ -180,14 +189,17 @@ def classify_scene(
     ``changed`` (the change test), ``shadow_test`` (the shadow test, where the change test fired), ``n`` and
     ``shadow_chi2`` (the fitted share of direct light and the residual statistic, NaN where not tested),
     ``change_test`` (changed and not shadow), ``change_size`` (after the size filter) and ``change`` (final).
+
+    ``reference_sigma``, ``image_sigma`` (H, W, 3): the noise sigma of the reference and the image if already
+    computed (``noise.sigma_temporal`` per channel), so a caller that needs them too computes them once.
     """
     image = np.asarray(image, dtype=np.float32)
     reference = np.asarray(reference, dtype=np.float32)
     if image.shape != reference.shape or image.ndim != 3 or image.shape[2] != 3:
         raise ValueError(f"image {image.shape} and reference {reference.shape} must both be (H, W, 3)")
     change_confidence = confidence if change_confidence is None else change_confidence
-    var_ref = _noise_variance(noise, reference)
-    var_img = _noise_variance(noise, image)
+    var_ref = _noise_variance(noise, reference, reference_sigma)
+    var_img = _noise_variance(noise, image, image_sigma)
     diff = image - reference
     var_change = var_ref * (1.0 + 1.0 / float(reference_frames))
     if reference_variance is not None:
@@ -471,17 +483,21 @@ class VideoPipeline:
             linear = self.compensate_gain(linear, reference)
         if self._detector is None and self.detector_choice != "scene":
             self._detector = self._make_detector()
+        sigma_ref = sigma_img = None
         if self._detector is not None:
             self._detector.set_reference(reference)
             labels = np.asarray(self._detector.process(linear).labels, dtype=np.uint8)
             self.stats.detector = f"Detector({self.method})"
         else:
+            sigma_ref = _noise_sigma(self.noise, reference)   # shared by the tests, the learning, the variance
+            sigma_img = _noise_sigma(self.noise, linear)
             labels = classify_scene(linear, reference, self.noise, self.shadow, self.confidence,
                                     self.change_confidence, self.reference_frames, self.pixel_variance,
                                     self.postfilter, self.max_value, self.enclosed_fraction, self.hull,
                                     self.jitter_px, details=self.last_details, occlusion=self.occlusion,
                                     shadow_axis=self.shadow_direction.axis if self.shadow_side else None,
-                                    hull_min_area=self.hull_min_area)
+                                    hull_min_area=self.hull_min_area, reference_sigma=sigma_ref,
+                                    image_sigma=sigma_img)
             if self.shadow_side:
                 self.shadow_direction.update(labels == LABEL_CHANGE, labels == LABEL_SHADOW)
             self.stats.detector = "classify_scene"
@@ -489,12 +505,13 @@ class VideoPipeline:
                 self.last_details.update(linear=linear, reference=reference.copy())
         if self.learn_shadows:
             self.stats.shadow_candidates += self.shadow.update(linear, reference, self.noise,
-                                                               mask=labels != LABEL_UNCHANGED)
+                                                               mask=labels != LABEL_UNCHANGED,
+                                                               sigmas=(sigma_ref, sigma_img))
         if self.background_rate > 0:
             if self.dynamic_variance and self.pixel_variance is not None:
                 still = labels == LABEL_UNCHANGED
                 d = linear - reference
-                excess = np.maximum(d * d - _noise_variance(self.noise, reference), 0.0)
+                excess = np.maximum(d * d - _noise_variance(self.noise, reference, sigma_ref), 0.0)
                 rate = self.background_rate
                 # the running average at unchanged pixels only (same arithmetic as indexing them, whole-image)
                 step = rate * (excess - self.pixel_variance)

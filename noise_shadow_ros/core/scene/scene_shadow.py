@@ -250,8 +250,12 @@ class SceneShadowModel:
         return iu * self.grid + iv
 
     # -- learning ----------------------------------------------------------------------------------------------
-    def candidates(self, image: np.ndarray, background: np.ndarray, noise=None, mask: np.ndarray | None = None):
-        """Boolean mask of shadow candidates (step 2), and the log ratios ``log(I/B)`` (H, W, 3)."""
+    def candidates(self, image: np.ndarray, background: np.ndarray, noise=None, mask: np.ndarray | None = None,
+                   sigmas: tuple | None = None):
+        """Boolean mask of shadow candidates (step 2), and the log ratios ``log(I/B)`` (H, W, 3).
+
+        ``sigmas``: ``(background, image)`` noise sigmas (H, W, 3), ``noise.sigma_temporal`` per channel, if the
+        caller already has them (either may be None: computed here)."""
         image = np.asarray(image, dtype=np.float32)
         background = np.asarray(background, dtype=np.float32)
         if image.shape != background.shape or image.ndim != 3 or image.shape[2] != 3:
@@ -260,8 +264,10 @@ class SceneShadowModel:
         inside = (background > 1.0) & (background < self.max_value * 0.98)
         ok = inside[..., 0] & inside[..., 1] & inside[..., 2]
         if noise is not None:
+            s_bg, s_img = sigmas if sigmas is not None else (None, None)
             for c in range(3):
-                sigma = np.hypot(noise.sigma_temporal(c, background[..., c]), noise.sigma_temporal(c, image[..., c]))
+                sigma = np.hypot(noise.sigma_temporal(c, background[..., c]) if s_bg is None else s_bg[..., c],
+                                 noise.sigma_temporal(c, image[..., c]) if s_img is None else s_img[..., c])
                 ok &= background[..., c] - image[..., c] > self.margin_sigma * sigma
         else:
             darker = image < background
@@ -281,10 +287,11 @@ class SceneShadowModel:
             ok.ravel()[index[~good]] = False
         return ok, log_ratio
 
-    def update(self, image: np.ndarray, background: np.ndarray, noise=None, mask: np.ndarray | None = None) -> int:
+    def update(self, image: np.ndarray, background: np.ndarray, noise=None, mask: np.ndarray | None = None,
+               sigmas: tuple | None = None) -> int:
         """Learn from one frame against the shadow-free ``background`` (both linear RGB). Returns the number of
-        candidates used."""
-        ok, log_ratio = self.candidates(image, background, noise, mask)
+        candidates used. ``sigmas``: as for :meth:`candidates`."""
+        ok, log_ratio = self.candidates(image, background, noise, mask, sigmas)
         keep = 1.0 - self.forgetting
         for h in (self._hist_g, self._hist_kr, self._hist_kb):
             h *= keep
