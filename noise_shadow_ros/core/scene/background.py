@@ -97,8 +97,9 @@ class SelfUpdatingBackground:
             # the scene's global drift (light, exposure) seen at unchanged pixels is applied to the pixels that
             # keep their value (shadow, change), so they do not fall behind a slow ramp
             with np.errstate(divide="ignore", invalid="ignore"):
-                ratio = frame[unchanged] / np.maximum(self.background[unchanged], 1e-3)
-                ratio = np.ascontiguousarray(ratio.T)         # one contiguous row per channel
+                ratio = frame / np.maximum(self.background, 1e-3)
+                # the unchanged pixels' ratios, one contiguous row per channel
+                ratio = np.compress(unchanged.ravel(), ratio.transpose(2, 0, 1).reshape(3, -1), axis=1)
                 if ratio.shape[1] >= 600 and not np.isnan(ratio).any():
                     drift = np.median(ratio, axis=1)          # what nanmedian computes when nothing is NaN
                 else:

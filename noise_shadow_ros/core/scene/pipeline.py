@@ -206,7 +206,8 @@ def classify_scene(
         var_change = var_change + reference_variance
     if jitter_px > 0:
         var_change = var_change + (jitter_px**2) * gradient_squared(reference)
-    d2 = np.sum(diff * diff / np.maximum(var_change, 1e-6), axis=2)
+    q = diff * diff / np.maximum(var_change, 1e-6)
+    d2 = q[..., 0] + q[..., 1] + q[..., 2]      # np.sum's order over three channels, without its strided reduce
     changed = d2 > chi_square_bound(change_confidence, 3)
     labels = np.zeros(image.shape[:2], np.uint8)
     # shadow test only where the change test fired
@@ -533,8 +534,11 @@ class VideoPipeline:
         if np.count_nonzero(ok) < 100:
             return linear
         step = max(1, int(np.sqrt(ok.size / 20000)))
-        ratio = linear[::step, ::step][ok[::step, ::step]] / reference[::step, ::step][ok[::step, ::step]]
-        gain = np.median(np.ascontiguousarray(ratio.T), axis=1)   # per channel, each a contiguous row
+        with np.errstate(divide="ignore", invalid="ignore"):   # outside ``ok``: not used
+            ratio = linear[::step, ::step] / reference[::step, ::step]
+        # the well-exposed pixels' ratios, one contiguous row per channel (the same values as indexing them)
+        ratio = np.compress(ok[::step, ::step].ravel(), ratio.transpose(2, 0, 1).reshape(3, -1), axis=1)
+        gain = np.median(ratio, axis=1)
         if not np.all(np.isfinite(gain)) or np.any(gain <= 0):
             return linear
         self.last_gain = gain
