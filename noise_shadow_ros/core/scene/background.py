@@ -25,6 +25,21 @@ __all__ = ["SelfUpdatingBackground"]
 LABEL_UNCHANGED, LABEL_SHADOW, LABEL_UNKNOWN, LABEL_CHANGE = 0, 50, 170, 255
 
 
+def median_rows(a: np.ndarray) -> np.ndarray:
+    """``np.median(a, axis=1)`` of a 2-D float array, to the bit, about ten times faster: one partition at the
+    upper middle, the lower middle as the maximum below it (np.median partitions at both and at the end, for
+    its NaN check). Input with NaN (or not 2-D float) goes to ``np.median`` itself."""
+    a = np.asarray(a)
+    if a.ndim != 2 or a.shape[1] == 0 or not np.issubdtype(a.dtype, np.floating) or np.isnan(a).any():
+        return np.median(a, axis=1)
+    n = a.shape[1]
+    half = n // 2
+    part = np.partition(a, half, axis=1)
+    if n % 2:
+        return part[:, half].copy()
+    return np.add(part[:, :half].max(axis=1), part[:, half]) / 2   # np.median's mean of the two, same dtype
+
+
 class SelfUpdatingBackground:
     """A shadow-free background updated from the detector's labels.
 
@@ -101,7 +116,7 @@ class SelfUpdatingBackground:
                 # the unchanged pixels' ratios, one contiguous row per channel
                 ratio = np.compress(unchanged.ravel(), ratio.transpose(2, 0, 1).reshape(3, -1), axis=1)
                 if ratio.shape[1] >= 600 and not np.isnan(ratio).any():
-                    drift = np.median(ratio, axis=1)          # what nanmedian computes when nothing is NaN
+                    drift = median_rows(ratio)                # what nanmedian computes when nothing is NaN
                 else:
                     drift = np.nanmedian(ratio, axis=1)
             if np.all(np.isfinite(drift)):

@@ -34,7 +34,7 @@ import cv2
 import numpy as np
 from scipy import stats
 
-from .background import SelfUpdatingBackground
+from .background import SelfUpdatingBackground, median_rows
 from .geometry import ShadowDirection, shadow_side_split
 from .scene_noise import SceneNoise, SceneNoiseEstimator
 from .scene_shadow import SceneShadowModel
@@ -538,7 +538,7 @@ class VideoPipeline:
             ratio = linear[::step, ::step] / reference[::step, ::step]
         # the well-exposed pixels' ratios, one contiguous row per channel (the same values as indexing them)
         ratio = np.compress(ok[::step, ::step].ravel(), ratio.transpose(2, 0, 1).reshape(3, -1), axis=1)
-        gain = np.median(ratio, axis=1)
+        gain = median_rows(ratio)
         if not np.all(np.isfinite(gain)) or np.any(gain <= 0):
             return linear
         self.last_gain = gain
