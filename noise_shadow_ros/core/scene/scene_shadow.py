@@ -263,19 +263,33 @@ class SceneShadowModel:
         log_ratio = np.log(np.maximum(image, 1e-3) / np.maximum(background, 1e-3))
         inside = (background > 1.0) & (background < self.max_value * 0.98)
         ok = inside[..., 0] & inside[..., 1] & inside[..., 2]
-        if noise is not None:
-            s_bg, s_img = sigmas if sigmas is not None else (None, None)
-            for c in range(3):
-                sigma = np.hypot(noise.sigma_temporal(c, background[..., c]) if s_bg is None else s_bg[..., c],
-                                 noise.sigma_temporal(c, image[..., c]) if s_img is None else s_img[..., c])
-                ok &= background[..., c] - image[..., c] > self.margin_sigma * sigma
-        else:
-            darker = image < background
-            ok &= darker[..., 0] & darker[..., 1] & darker[..., 2]
         green = log_ratio[..., 1]
-        ok &= (green >= np.log(self.darkest)) & (green <= np.log(self.lightest))
-        if mask is not None:
-            ok &= np.asarray(mask, dtype=bool)
+        s_bg, s_img = sigmas if sigmas is not None else (None, None)
+        if noise is not None and s_bg is not None and s_img is not None:
+            # the same tests, the noise margin only at the pixels the others leave (elementwise: identical)
+            ok &= (green >= np.log(self.darkest)) & (green <= np.log(self.lightest))
+            if mask is not None:
+                ok &= np.asarray(mask, dtype=bool)
+            flat = ok.ravel()
+            sub = np.flatnonzero(flat)
+            keep = np.ones(sub.size, bool)
+            for c in range(3):
+                b_c, i_c = background[..., c].ravel()[sub], image[..., c].ravel()[sub]
+                sigma = np.hypot(s_bg[..., c].ravel()[sub], s_img[..., c].ravel()[sub])
+                keep &= b_c - i_c > self.margin_sigma * sigma
+            flat[sub[~keep]] = False
+        else:
+            if noise is not None:
+                for c in range(3):
+                    sigma = np.hypot(noise.sigma_temporal(c, background[..., c]) if s_bg is None else s_bg[..., c],
+                                     noise.sigma_temporal(c, image[..., c]) if s_img is None else s_img[..., c])
+                    ok &= background[..., c] - image[..., c] > self.margin_sigma * sigma
+            else:
+                darker = image < background
+                ok &= darker[..., 0] & darker[..., 1] & darker[..., 2]
+            ok &= (green >= np.log(self.darkest)) & (green <= np.log(self.lightest))
+            if mask is not None:
+                ok &= np.asarray(mask, dtype=bool)
         index = np.flatnonzero(ok.ravel())
         if index.size:
             r_now = np.log(self.shadow_ratio(background.reshape(-1, 3)[index]))
