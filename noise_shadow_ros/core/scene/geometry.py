@@ -128,7 +128,7 @@ def run_lengths(stop: np.ndarray, forward: bool = True) -> np.ndarray:
     in its column; the image border counts as a stop just outside the image."""
     stop = np.asarray(stop, bool)
     h = stop.shape[0]
-    rows = np.arange(h)[:, None]
+    rows = np.arange(h, dtype=np.int32)[:, None]   # int32: the same distances, half the memory traffic
     if forward:
         pos = np.where(stop, rows, h)
         nxt = np.minimum.accumulate(pos[::-1], axis=0)[::-1]

@@ -25,6 +25,7 @@ refreshes the scene noise model every ``refresh_windows`` windows.
 """
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass, field
@@ -47,6 +48,14 @@ LABEL_UNCHANGED, LABEL_SHADOW, LABEL_UNKNOWN, LABEL_CHANGE = 0, 50, 170, 255
 
 def chi_square_bound(confidence: float, dof: int) -> float:
     """Chi-square point with the coverage of a ``confidence``-sigma normal interval (``k^2`` for one dof)."""
+    try:
+        return _chi_square_bound(confidence, dof)
+    except TypeError:   # an unhashable number (a 0-d array): not cached
+        return _chi_square_bound.__wrapped__(confidence, dof)
+
+
+@functools.lru_cache(maxsize=64)   # a pure function of two numbers, asked for twice a frame
+def _chi_square_bound(confidence: float, dof: int) -> float:
     if not (np.isfinite(confidence) and confidence > 0):
         raise ValueError(f"confidence must be a positive number of standard deviations, got {confidence!r}")
     return float(stats.chi2.isf(math.erfc(float(confidence) / math.sqrt(2.0)), int(dof)))

@@ -96,6 +96,8 @@ class Transfer:
         """Linear DN-scale image (float32) from an encoded image (any dtype)."""
         image = self._check(image, max_value)
         if self._integer_lookup(image, max_value):
+            if image.dtype == np.uint8 and int(max_value) >= 255:   # every code is in the table: no clip
+                return self._lut("linear", max_value).take(image)
             return self._lut("linear", max_value)[np.clip(image, 0, int(max_value))]
         e = np.clip(image.astype(np.float64) / float(max_value), 0.0, 1.0)
         return (self._to_linear(e) * float(max_value)).astype(np.float32)
