@@ -273,10 +273,11 @@ class SceneShadowModel:
             flat = ok.ravel()
             sub = np.flatnonzero(flat)
             keep = np.ones(sub.size, bool)
+            b, i = background.reshape(-1, 3)[sub], image.reshape(-1, 3)[sub]
+            sb, si = np.reshape(s_bg, (-1, 3))[sub], np.reshape(s_img, (-1, 3))[sub]
             for c in range(3):
-                b_c, i_c = background[..., c].ravel()[sub], image[..., c].ravel()[sub]
-                sigma = np.hypot(s_bg[..., c].ravel()[sub], s_img[..., c].ravel()[sub])
-                keep &= b_c - i_c > self.margin_sigma * sigma
+                sigma = np.hypot(sb[:, c], si[:, c])
+                keep &= b[:, c] - i[:, c] > self.margin_sigma * sigma
             flat[sub[~keep]] = False
         else:
             if noise is not None:
@@ -294,7 +295,7 @@ class SceneShadowModel:
         if index.size:
             r_now = np.log(self.shadow_ratio(background.reshape(-1, 3)[index]))
             k = r_now[:, [0, 2]] / np.minimum(r_now[:, 1:2], -1e-3)
-            g = green.ravel()[index]
+            g = log_ratio.reshape(-1, 3)[index, 1]      # = green.ravel()[index], without copying the plane
             tol = self.chroma_tolerance + self.chroma_tolerance_depth * np.abs(g)
             lr = log_ratio.reshape(-1, 3)[index]
             good = (np.abs(lr[:, 0] - k[:, 0] * g) <= tol) & (np.abs(lr[:, 2] - k[:, 1] * g) <= tol)
