@@ -76,13 +76,12 @@ def prepare_change_reference(reference: np.ndarray, noise: NoiseTable, reference
     The per-DN table of ``1 / sigma`` and each pixel's index into it are kept for the compiled test."""
     if reference_frames < 1:
         raise ValueError(f"reference_frames must be >= 1, got {reference_frames!r}")
-    factor = np.float32(1.0 + 1.0 / reference_frames)
+    # 1 / sigma on every DN, then each pixel's entry at its noise index (NoiseTable.lookup's nearest DN)
+    table = np.ascontiguousarray((1.0 / np.sqrt(noise.variance * np.float32(1.0 + 1.0 / reference_frames)))
+                                 .astype(np.float32))
     level = noise.index(reference)
-    variance = noise.variance[np.arange(3), level] * factor  # = noise.lookup(reference) * factor
-    inverse_sigma = (1.0 / np.sqrt(variance)).astype(np.float32)
+    inverse_sigma = table[np.arange(3), level]
     raw = reference if raw_reference is None else raw_reference
-    # the same float32 operations on the same table entries as the per-pixel values above
-    table = np.ascontiguousarray((1.0 / np.sqrt(noise.variance * factor)).astype(np.float32))
     level = np.ascontiguousarray(level.reshape(-1, 3), dtype=np.uint8 if noise.size <= 256 else np.uint16)
     return ChangeReference(reference=np.ascontiguousarray(raw, dtype=np.float32), inverse_sigma=inverse_sigma,
                            inverse_sigma_table=table, level=level)

@@ -50,11 +50,17 @@ def confidence_probability(confidence: float) -> float:
 def chi_square_bound(confidence: float, dof: int) -> float:
     """The chi-square quantile with ``dof`` degrees of freedom at the probability of a ``confidence``-sigma
     interval, so that a ``dof``-dimensional Mahalanobis test keeps the same coverage as the one-channel
-    ``k``-sigma test: for ``k = 2`` and one degree of freedom it is exactly ``k**2 = 4``.
+    ``k``-sigma test: for ``k = 2`` and one degree of freedom it is exactly ``k**2 = 4``. Cached: the
+    detectors ask for it on every frame.
 
     >>> round(chi_square_bound(2.0, 1), 6), round(chi_square_bound(2.0, 3), 3)
     (4.0, 8.025)
     """
+    return _chi_square_bound(float(confidence), int(dof))
+
+
+@functools.lru_cache(maxsize=256)
+def _chi_square_bound(confidence: float, dof: int) -> float:
     from scipy.stats import chi2
 
     confidence_probability(confidence)  # validates

@@ -25,15 +25,14 @@ refreshes the scene noise model every ``refresh_windows`` windows.
 """
 from __future__ import annotations
 
-import functools
-import math
 import time
 from dataclasses import dataclass, field
 from typing import Iterable, Sequence
 
 import cv2
 import numpy as np
-from scipy import stats
+
+from noise_shadow_ros.core.detect.common import chi_square_bound
 
 from .background import SelfUpdatingBackground, median_rows
 from .geometry import ShadowDirection, shadow_side_split
@@ -44,21 +43,6 @@ from .transfer import LinearisedNoise, TabulatedNoise, Transfer, transfer_from_n
 __all__ = ["classify_scene", "VideoPipeline", "size_filter", "chi_square_bound"]
 
 LABEL_UNCHANGED, LABEL_SHADOW, LABEL_UNKNOWN, LABEL_CHANGE = 0, 50, 170, 255
-
-
-def chi_square_bound(confidence: float, dof: int) -> float:
-    """Chi-square point with the coverage of a ``confidence``-sigma normal interval (``k^2`` for one dof)."""
-    try:
-        return _chi_square_bound(confidence, dof)
-    except TypeError:   # an unhashable number (a 0-d array): not cached
-        return _chi_square_bound.__wrapped__(confidence, dof)
-
-
-@functools.lru_cache(maxsize=64)   # a pure function of two numbers, asked for twice a frame
-def _chi_square_bound(confidence: float, dof: int) -> float:
-    if not (np.isfinite(confidence) and confidence > 0):
-        raise ValueError(f"confidence must be a positive number of standard deviations, got {confidence!r}")
-    return float(stats.chi2.isf(math.erfc(float(confidence) / math.sqrt(2.0)), int(dof)))
 
 
 def _noise_sigma(noise, image: np.ndarray) -> np.ndarray:
