@@ -33,6 +33,8 @@ import time
 
 import numpy as np
 
+from .common import LABEL_CHANGE, LABEL_SHADOW, LABEL_UNKNOWN
+
 try:
     from llvmlite import ir
     from numba import njit, types
@@ -488,16 +490,16 @@ def scatter_outputs(index, shadow, invalid, reference, flat, labels, change_mask
     for i in range(index.shape[0]):
         p = index[i]
         if shadow[i]:
-            labels[p] = 50
+            labels[p] = LABEL_SHADOW
             shadow_mask[p] = True
             shadow_free[p, 0] = reference[p, 0]
             shadow_free[p, 1] = reference[p, 1]
             shadow_free[p, 2] = reference[p, 2]
         else:
-            labels[p] = 255
+            labels[p] = LABEL_CHANGE
             change_mask[p] = True
     for i in range(invalid.shape[0]):
-        labels[invalid[i]] = 170
+        labels[invalid[i]] = LABEL_UNKNOWN
 
 
 # ------------------------------------------------------------------------------------------ warm-up
