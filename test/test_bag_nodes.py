@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from lifecycle_msgs.msg import Transition
 from rclpy.parameter import Parameter
@@ -102,9 +103,14 @@ def test_player_to_recorder_round_trip_keeps_bytes_order_and_timing(ros, tmp_pat
     for topic in ("/cam/image", "/cam/note"):
         assert [m.data for m in recorded if m.topic == topic] == [d for t, d, _ in written if t == topic]
     # original timing at rate 2: 11 gaps of 20 ms -> 110 ms of wall time
-    span_s = (recorded[-1].log_time_ns - recorded[0].log_time_ns) / 1e9
+    times = np.sort([m.log_time_ns for m in recorded]) / 1e9
+    span_s = times[-1] - times[0]
     expected_s = (written[-1][2] - written[0][2]) / 1e9 / 2.0
-    assert 0.8 * expected_s <= span_s <= expected_s + 0.5
+    assert 0.8 * expected_s <= span_s  # not faster than the rate
+    # not slower: judged on the median gap, since one message that DDS resends (reliable, a sample lost on a
+    # loaded machine) arrives up to a heartbeat period (~1 s) late and stretches the span alone (seen in CI)
+    expected_gap = expected_s / (len(written) - 1)
+    assert np.median(np.diff(times)) <= 2.0 * expected_gap + 0.005
     # the recorder stored the player's offered QoS and the type hash
     assert qos_profiles_from_yaml(info.offered_qos_profiles)[0]["reliability"] == "reliable"
     assert info.type_hash.startswith("RIHS01_")
