@@ -21,7 +21,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from .common import NoiseTable, select_lines
+from .common import NoiseTable, aligned_empty, select_lines
 from .postfilter import fixed_threshold_filter
 from .regions import NoiseLimitedRegions, build_noise_limited_regions
 
@@ -478,8 +478,9 @@ class ShadowLikelihood(ShadowClassifier):
             err[undefined] = 0.0
             ratio[flat_valid] = np.clip(ratio_valid, 1e-3, 1.0)
             error[flat_valid] = np.maximum(err, 0.0)
-        # pixel-major (H*W, 16), one 64-byte cache line a pixel: A (3), B (3), v0, v1, v2 (3 each), sum of ref
-        pack = np.empty((len(rgb), 16), dtype=np.float32)
+        # pixel-major (H*W, 16), one 64-byte cache line a pixel (aligned: a gather touches one line): A (3),
+        # B (3), v0, v1, v2 (3 each), sum of ref
+        pack = aligned_empty((len(rgb), 16), np.float32)
         pack[:, 0:3] = rgb * ratio  # A = mu(0)
         pack[:, 3:6] = rgb * (1.0 - ratio)  # B = d mu / d n
         v = shadow_variance_coefficients(rgb, ratio, error, self.noise, self.reference_frames, self.offset_sigma)
@@ -550,8 +551,11 @@ class ShadowLikelihood(ShadowClassifier):
             comparison = comparison.astype(np.float32)  # what the reference code's gather does
         h, w = comparison.shape[:2]
         out = np.empty(index.size, dtype=bool)
+        intensity = state["intensity"]
+        if intensity.dtype != np.float32 or not intensity.flags.c_contiguous:
+            intensity = state["intensity"] = np.ascontiguousarray(intensity, dtype=np.float32)
         shadow_likelihood_classify(np.ascontiguousarray(comparison).reshape(-1, 3),
-                                   np.ascontiguousarray(index, dtype=np.int64), state["pack"],
+                                   np.ascontiguousarray(index, dtype=np.int64), state["pack"], intensity,
                                    self.noise.offset.astype(np.float32), bound, max(0, self.iterations),
                                    self.demosaic_mixing, np.float32(confidence), w, h, out)
         return out

@@ -31,7 +31,20 @@ __all__ = [
     "select_lines",
     "offset_pattern_sigma",
     "temporal_variance_scale",
+    "aligned_empty",
 ]
+
+
+def aligned_empty(shape: tuple[int, ...], dtype: Any, align: int = 64) -> np.ndarray:
+    """``np.empty(shape, dtype)`` whose data starts on an ``align``-byte boundary (a cache line by default).
+
+    numpy aligns its buffers to 16 bytes only, so a 64-byte per-pixel row of a gathered table straddles two
+    cache lines three times in four; aligned, each gathered pixel costs one line."""
+    dtype = np.dtype(dtype)
+    count = int(np.prod(shape, dtype=np.int64))
+    raw = np.empty(count * dtype.itemsize + align, dtype=np.uint8)
+    start = (-raw.ctypes.data) % align
+    return raw[start:start + count * dtype.itemsize].view(dtype).reshape(shape)
 
 
 def confidence_probability(confidence: float) -> float:
