@@ -248,3 +248,16 @@ def test_kernels_cache_in_the_user_cache_dir_when_the_package_dir_is_read_only(t
     finally:
         for path in paths:
             path.chmod(0o755 if path.is_dir() else 0o644)
+
+
+def test_aligned_empty_starts_on_a_cache_line():
+    from noise_shadow_ros.core.detect.common import aligned_empty
+
+    for shape, dtype in (((5, 16), np.float32), ((1, 3), np.float64), ((0, 16), np.float32), ((7,), np.uint16)):
+        for align in (16, 64, 4096):
+            a = aligned_empty(shape, dtype, align)
+            assert a.shape == shape and a.dtype == np.dtype(dtype)
+            assert a.size == 0 or a.ctypes.data % align == 0
+            assert a.flags.c_contiguous and a.flags.writeable
+            a[...] = 3
+            assert np.all(a == 3)
