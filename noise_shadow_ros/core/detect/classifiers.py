@@ -246,7 +246,9 @@ class NoiseLimited(ShadowClassifier):
             pack[:, 4] = slot  # table slot (an exact float32 integer; times the table size when used)
             pack[:, 5] = regions.level_index(state["green"])
             pack[:, 6] = state["intensity"]
-            state["packed"] = {key: pack.astype(np.float32)}  # one confidence at a time
+            packed = aligned_empty(pack.shape, np.float32)  # 32-byte rows that never straddle a cache line
+            packed[...] = pack
+            state["packed"] = {key: packed}  # one confidence at a time
         return state["packed"][key]
 
     def classify(self, state, comparison, index, confidence):
