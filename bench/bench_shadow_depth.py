@@ -20,7 +20,7 @@ test can separate it), as ``obj-mm``. ``shadow_likelihood`` (noise at the shadow
 comparison at each depth.
 
     source scripts/dev-env.sh && python bench/bench_shadow_depth.py [--ratios 0.35 0.5 1 2 4]
-        [--light-radius 5] [--cameras i400_ccd cmos] [--seeds 0 1] [--frames 4] [--json]
+        [--floor mixed|off_chart] [--light-radius 5] [--cameras i400_ccd cmos] [--seeds 0 1] [--frames 4] [--json]
 """
 from __future__ import annotations
 
@@ -52,10 +52,11 @@ def speckle_share(raw: float, filtered: float) -> float:
     return float("nan") if raw >= 1.0 else (filtered - raw) / (1.0 - raw)
 
 
-def run_depth(ratio, light_radius, cameras, seeds, frames, size):
+def run_depth(ratio, light_radius, cameras, seeds, frames, size, floor="mixed"):
     """Summed confusions per method (with and without the metamer) at one direct / ambient ratio."""
-    name = f"indoor@{ratio:g}/{light_radius:g}"
-    bd.SCENE_VARIANTS[name] = ("indoor", {"direct_to_ambient": float(ratio), "light_radius_deg": float(light_radius)})
+    name = f"indoor@{ratio:g}/{light_radius:g}/{floor}"
+    bd.SCENE_VARIANTS[name] = ("indoor", {"direct_to_ambient": float(ratio), "light_radius_deg": float(light_radius),
+                                          "floor": floor})
     totals = {m: Confusion() for m in METHODS}
     no_metamer = {m: Confusion() for m in METHODS}
     for camera in cameras:
@@ -87,6 +88,9 @@ def main(argv=None) -> int:
     parser.add_argument("--ratios", type=float, nargs="+", default=[0.25, 0.35, 0.5, 0.75, 1.0, 1.5, 2.0, 4.0],
                         help="direct / ambient illuminance ratios (the indoor pair's default is 2)")
     parser.add_argument("--light-radius", type=float, default=5.0, help="angular radius of the lamp (deg)")
+    parser.add_argument("--floor", choices=("mixed", "off_chart"), default="mixed",
+                        help="the scene's floor: chart and other surfaces, or none on the chart (as the thesis's "
+                             "photographs and cloth)")
     parser.add_argument("--cameras", nargs="+", default=["i400_ccd", "cmos"])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     parser.add_argument("--frames", type=int, default=4)
@@ -97,7 +101,8 @@ def main(argv=None) -> int:
     started = time.perf_counter()
     rows = []
     for ratio in args.ratios:
-        totals, no_metamer = run_depth(ratio, args.light_radius, args.cameras, args.seeds, args.frames, size)
+        totals, no_metamer = run_depth(ratio, args.light_radius, args.cameras, args.seeds, args.frames, size,
+                                       args.floor)
         row = {"direct_to_ambient": ratio, "ambient_share": 1.0 / (1.0 + ratio)}
         for m in METHODS:
             row[m] = {"object_excluding_metamers": no_metamer[m].object, "object": totals[m].object,
@@ -106,11 +111,11 @@ def main(argv=None) -> int:
         rows.append(row)
     elapsed = time.perf_counter() - started
     if args.json:
-        print(json.dumps({"rows": rows, "thesis": THESIS, "light_radius_deg": args.light_radius,
+        print(json.dumps({"rows": rows, "thesis": THESIS, "light_radius_deg": args.light_radius, "floor": args.floor,
                           "cameras": args.cameras, "seeds": args.seeds, "frames": args.frames, "size": args.size,
                           "seconds": elapsed}, indent=2))
         return 0
-    print(f"indoor pair (FL2 ambient + A halogen), lamp radius {args.light_radius:g} deg, {args.size}, cameras "
+    print(f"indoor pair (FL2 ambient + A halogen), {args.floor} floor, lamp radius {args.light_radius:g} deg, {args.size}, cameras "
           f"{args.cameras}, seeds {args.seeds}, {args.frames} frames each; true noise, calibrated illuminant")
     print("cells: object % without the metamer / shadow %   (speckle: share of the 131-line misses the "
           "post-filter recovers)")

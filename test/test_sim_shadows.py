@@ -129,3 +129,21 @@ def test_raw_and_outdoor_variants():
     three = shadows_scene("ideal", "outdoor", frames=4, size=(96, 64), seed=1)
     g = three.frame(3, with_truth=False)
     assert g.image.shape == (64, 96, 3) and g.noise_free is None
+
+
+def test_off_chart_floor_keeps_the_layout_and_has_no_chart_surface(scene, frames):
+    off = shadows_scene("i400_ccd", "indoor", frames=FRAMES, size=SIZE, seed=5, floor="off_chart")
+    assert off.truth["floor"] == "off_chart" and scene.truth["floor"] == "mixed"
+    floor_kinds = [s["kind"] for s in off.truth["surfaces"].values() if s["role"] != "object"]
+    assert len(floor_kinds) == 8 and set(floor_kinds) == {"off_chart"}
+    assert len(set(off.surface_names)) == len(off.surface_names)
+    # same layout, light and objects: the surface index map and the n map are the mixed floor's
+    f = off.frame(7)
+    np.testing.assert_array_equal(f.surface_labels, frames[7].surface_labels)
+    np.testing.assert_array_equal(f.n_map, frames[7].n_map)
+    assert not np.array_equal(f.noise_free, frames[7].noise_free)  # other colours
+    met = off.truth["metamer"]  # the metamer still imitates the (now off-chart) rug in shadow
+    assert met["matches"].startswith("floor:off_chart")
+    np.testing.assert_allclose(met["lit_rgb"], met["rug_shadowed_rgb"], rtol=1e-6)
+    with pytest.raises(ValueError, match="floor"):
+        shadows_scene("i400_ccd", "indoor", frames=2, size=SIZE, seed=5, floor="chart")

@@ -29,6 +29,8 @@ def register(subparsers) -> None:
     parser.add_argument("--size", default=None, help="WxH (default shadows 320x240, chart 640x480, flat 160x120)")
     parser.add_argument("--direct-to-ambient", type=float, default=None,
                         help="direct / ambient illuminance ratio (default: the pair's)")
+    parser.add_argument("--floor", choices=("mixed", "off_chart"), default="mixed",
+                        help="shadows: chart and other surfaces on the floor (mixed, default) or none on the chart")
     parser.add_argument("--bayer", action="store_true", help="raw Bayer output instead of demosaiced RGB")
     parser.add_argument("--contact-sheet", action="store_true",
                         help="also write DIR/contact_sheet.png: one picture of the scene with its truth")
@@ -49,7 +51,8 @@ def build_scene(args):
             raise CommandError(f"--frames must be >= 1, got {frames}")
         if args.scene == "shadows":
             return sim.shadows_scene(camera, args.illumination, frames=frames, size=size, seed=args.seed,
-                                     direct_to_ambient=args.direct_to_ambient)
+                                     direct_to_ambient=args.direct_to_ambient,
+                                     floor=getattr(args, "floor", "mixed"))
         if args.scene == "chart":
             return sim.chart_scene(camera, args.illumination, frames=frames, size=size, seed=args.seed,
                                    direct_to_ambient=args.direct_to_ambient)

@@ -330,7 +330,7 @@ def _voronoi_floor(w: int, h: int, n_cells: int, n_surfaces: int, rng) -> np.nda
 
 def shadows_scene(camera="i400_ccd", illumination="indoor", *, frames: int = 30, size=(320, 240), seed: int = 0,
                   level: float = 0.8, direct_to_ambient: float | None = None, light_radius_deg: float = 5.0,
-                  light_zenith_deg: float = 35.0, penumbra_unknown: float = 0.9) -> ShadowsScene:
+                  light_zenith_deg: float = 35.0, penumbra_unknown: float = 0.9, floor: str = "mixed") -> ShadowsScene:
     """A textured floor; objects enter, move and cast soft shadows from a disk light (4.12); exact truth.
 
     Parameters
@@ -351,6 +351,11 @@ def shadows_scene(camera="i400_ccd", illumination="indoor", *, frames: int = 30,
         Angular radius and zenith angle of the direct light (the azimuth is drawn from the seed).
     penumbra_unknown
         Shadow pixels with ``n`` at or above this are labelled 170 (unknown) rather than 50 (shadow).
+    floor
+        ``"mixed"``: five chart colours (the rug one of them) and three surfaces that are not on the chart;
+        ``"off_chart"``: eight surfaces none of which is on the chart, like the thesis's test backgrounds
+        (photographs and cloth, 5.5), where the shadow line must come from the nearest calibration line (5.6).
+        The layout, the light and the objects are the same for both.
     """
     camera = camera_preset(camera)
     pair = illumination_pair(illumination, direct_to_ambient=direct_to_ambient)
@@ -363,6 +368,9 @@ def shadows_scene(camera="i400_ccd", illumination="indoor", *, frames: int = 30,
                          f"got {light_radius_deg!r}, {light_zenith_deg!r}")
     if not 0 < penumbra_unknown <= 1:
         raise ValueError(f"shadows_scene: penumbra_unknown must be in (0, 1], got {penumbra_unknown!r}")
+    if floor not in ("mixed", "off_chart"):
+        raise ValueError(f"shadows_scene: floor must be 'mixed' or 'off_chart', got {floor!r}")
+    floor_kind = str(floor)  # ``floor`` is the surface map below
     rng = np.random.default_rng([int(seed), 3])
     scale = min(w, h) / 240.0
 
@@ -372,16 +380,23 @@ def shadows_scene(camera="i400_ccd", illumination="indoor", *, frames: int = 30,
     neutral = str(rng.choice(["neutral 6.5 (.44 D)", "neutral 5 (.70 D)", "neutral 8 (.23 D)"]))
     others = random_reflectances(4, seed=int(seed) * 7 + 1)
     names, refl, kinds = [], [], []
-    for n_ in coloured + [neutral]:
-        names.append(f"chart:{n_}")
-        refl.append(chart_refl[chart_names.index(n_)])
-        kinds.append("chart")
+    if floor_kind == "off_chart":  # the same draws as "mixed" (same layout), other surfaces
+        replacements = random_reflectances(len(coloured) + 1, seed=int(seed) * 7 + 3)
+        for i, r in enumerate(replacements):
+            names.append(f"floor:off_chart_{len(others) - 1 + i}")
+            refl.append(r)
+            kinds.append("off_chart")
+    else:
+        for n_ in coloured + [neutral]:
+            names.append(f"chart:{n_}")
+            refl.append(chart_refl[chart_names.index(n_)])
+            kinds.append("chart")
     for i, r in enumerate(others[:3]):
         names.append(f"floor:off_chart_{i}")
         refl.append(r)
         kinds.append("off_chart")
     n_floor = len(names)
-    rug_index = int(rng.integers(0, len(coloured)))  # the rug is one of the coloured chart surfaces
+    rug_index = int(rng.integers(0, len(coloured)))  # the rug: one of the coloured chart surfaces (or their stand-ins)
     # objects' surfaces
     object_refl = [
         ("object:box", random_reflectances(1, seed=int(seed) * 7 + 2)[0], "off_chart"),
@@ -464,6 +479,7 @@ def shadows_scene(camera="i400_ccd", illumination="indoor", *, frames: int = 30,
         "light": light,
         "surfaces": surfaces_truth,
         "surface_names": names,
+        "floor": floor_kind,
         "rug": {"surface": names[rug_index], "rows": [rug_y0, rug_y1]},
         "objects": objects_truth,
         "metamer": {"object": "object:metamer_of_shadowed_rug", "matches": names[rug_index],
