@@ -131,6 +131,12 @@ F / shadow->change / both targets hold, on the first half (where choices are mad
 ``lightest``, ``enclosed_fraction`` and the direction's forgetting change nothing to the digit; likely, not
 checked: the 3-sigma darkening margin already rejects candidates lighter than ~0.85 of the road, no enclosed
 hole lies between 2.5 and 10 % of the image, and the learned direction does not flip.)
+
+The global gain (``--gain-estimate``, session of 2026-12-15): the pipeline's default became the lit mode
+(:func:`~noise_shadow_ros.core.scene.background.lit_gain`; 10-15 % closer to the truth on ISTD's large shadow).
+Here, where shadows are small, it changes little: first half 0.843 / 12.4 % (median: 0.842 / 12.6 %), second half
+0.860 / 15.7 % (0.861 / 16.0 %), whole 0.852 / 14.5 % (0.853 / 14.8 %); by the rule above (first half only) the
+lit mode is the choice. 39 fps.
 """
 from __future__ import annotations
 
@@ -605,6 +611,8 @@ def main(argv=None) -> int:
     parser.add_argument("--occlusion", default=None, choices=["off", "on", "outline"],
                         help="the below-umbra (ambient occlusion) shadow test and how the hull uses it "
                              "(default: the pipeline's)")
+    parser.add_argument("--gain-estimate", default=None, choices=["lit_mode", "median"],
+                        help="the pipeline's global gain estimate (default: the pipeline's, lit_mode)")
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--no-sheet", action="store_true")
     parser.add_argument("--pictures", type=Path, default=None,
@@ -625,6 +633,8 @@ def main(argv=None) -> int:
         return 0
     sequence = CDnetSequence(args.sequence)
     options = {"confidence": args.confidence, "change_confidence": args.change_confidence}
+    if args.gain_estimate is not None:
+        options["gain_estimate"] = args.gain_estimate
     for item in args.set:
         name, _, value = item.partition("=")
         if name not in SENSITIVITY or not value:

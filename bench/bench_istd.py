@@ -9,11 +9,12 @@ original, comparison = the shadow image, both sRGB-encoded 8-bit (assumed sRGB, 
 :mod:`noise_shadow_ros.core.scene.transfer`. The shadow-free original was captured darker (a known ISTD
 property), so:
 
-- **gain** -- the global per-channel gain ``I / B`` (linear) is estimated WITHOUT the truth mask, two ways:
-  ``median`` is :meth:`VideoPipeline.compensate_gain` as it stands (the median of ``I / B`` over well-exposed
-  pixels; biased low when a large share of the image is in shadow: 38 % here), ``upper-mode`` uses the fact that
-  a cast shadow only darkens (:func:`estimate_gain_upper_mode`: the mode of the green log ratio among pixels at or
-  above that median, then per channel the median ratio of the pixels within 0.1 of the mode). Both are reported
+- **gain** -- the global per-channel gain ``I / B`` (linear) is estimated WITHOUT the truth mask, the two ways
+  :meth:`VideoPipeline.compensate_gain` offers: ``median`` (``gain_estimate="median"``, the median of ``I / B``
+  over well-exposed pixels; biased low when a large share of the image is in shadow: 38 % here) and the default
+  ``lit mode`` (:func:`~noise_shadow_ros.core.scene.background.lit_gain`: a cast shadow only darkens, so the lit
+  population is the mode of the green log ratio at or above its median; per channel the median ratio of the
+  pixels within 0.1 of the mode; reported under the key ``lit_mode``). Both are reported
   against the gain measured with the truth mask (median ratio over non-shadow pixels). The reference is multiplied
   by the chosen gain (so the shadow image keeps its own exposure and noise).
 - **noise** -- there is no calibration and only two frames (different exposures, a shadow between them), so the
@@ -21,7 +22,7 @@ property), so:
   constant temporal noise of ``--sigma-encoded`` DN (default 2.0) per channel on the 8-bit encoded values (a
   consumer camera at low ISO after JPEG-like processing), carried to the linear domain through the sRGB slope
   (:class:`~.transfer.LinearisedNoise`). The robust spread of the encoded pair difference on the lit pixels (the
-  ``upper-mode`` selection, no mask) is printed as a check: it includes misalignment and compression, not just
+  lit-mode selection, no mask) is printed as a check: it includes misalignment and compression, not just
   noise.
 - **shadow lines** -- :class:`~.scene_shadow.SceneShadowModel` with its physical sun/sky prior (outdoors);
   ``ours (prior)`` uses the prior only, ``ours (learned)`` also learns from the pair's own shadow candidates
@@ -46,17 +47,18 @@ each method labelled shadow only (``MAE relit``).
 
     python bench/bench_istd.py [--data DIR] [--sigma-encoded 2.0] [--pictures DIR] [--json]
 
-Measured (``python bench/bench_istd.py``, this machine). Gain I/B (linear R G B): pipeline median 1.750 1.734
-1.599 (-15 / -11 / -10 % off the mask-measured 2.055 1.949 1.766), upper mode 1.967 1.872 1.672 (-4.3 / -4.0 /
--5.3 %). Pair spread on the lit selection 4.8 / 3.3 / 3.8 DN (the assumed 2 DN is too low for this pair).
+Measured (``python bench/bench_istd.py``, this machine). Gain I/B (linear R G B): median 1.750 1.734 1.599
+(-15 / -11 / -10 % off the mask-measured 2.055 1.949 1.766), lit mode (the pipeline's default) 1.976 1.875 1.676
+(-3.8 / -3.8 / -5.1 %). Pair spread on the lit selection 4.4 / 3.3 / 3.9 DN (the assumed 2 DN is too low for
+this pair).
 
 | method | shadow P | R | IoU | shadow->change | bg->change | MAE in shadow: output / input | MAE relit |
 |---|---|---|---|---|---|---|---|
-| ours (prior) | 0.983 | 0.610 | 0.603 | 31.8 % | 62.9 % | 3.7 / 63.8 | 2.0 |
-| ours (learned) | 0.994 | 0.593 | 0.591 | 32.0 % | 63.3 % | 4.9 / 63.8 | 2.8 |
-| ours (learned, pair noise) | 0.891 | 0.839 | 0.761 | 7.0 % | 41.3 % | 3.7 / 63.8 | 3.2 |
+| ours (prior) | 0.981 | 0.609 | 0.602 | 31.8 % | 63.1 % | 3.6 / 64.2 | 1.9 |
+| ours (learned) | 0.994 | 0.601 | 0.599 | 31.1 % | 63.4 % | 4.8 / 64.2 | 2.8 |
+| ours (learned, pair noise) | 0.876 | 0.839 | 0.750 | 7.0 % | 41.3 % | 3.6 / 64.2 | 3.1 |
 | ours (median gain) | 0.998 | 0.324 | 0.324 | 60.4 % | 66.5 % | 42.4 / 56.3 | 2.5 |
-| Cucchiara | 0.870 | 0.164 | 0.160 | 74.3 % | 5.8 % | 60.0 / 63.8 | 6.4 |
+| Cucchiara | 0.863 | 0.164 | 0.160 | 74.3 % | 5.5 % | 60.2 / 64.2 | 6.6 |
 
 What fails and why: (1) the lit background is reported as change (41-66 %): this pair is NOT sRGB plus one global
 gain -- on the mask's non-shadow pixels (diagnostic only) the apparent linear green gain falls from 3.9 at dark
@@ -125,29 +127,21 @@ def _well_exposed(reference: np.ndarray, image: np.ndarray, max_value: float) ->
     return np.all((reference > 2.0) & (reference < 0.95 * max_value) & (image < 0.95 * max_value), axis=2)
 
 
-def estimate_gain_upper_mode(linear: np.ndarray, reference: np.ndarray, max_value: float = 255.0,
-                             start: np.ndarray | None = None, width: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
-    """Global per-channel gain ``I / B`` without a shadow mask, using that a cast shadow only darkens.
-
-    Pixels at or above the plain median ratio (``start``, e.g. :meth:`VideoPipeline.compensate_gain`'s) are mostly
-    lit; the mode of their green log ratio (a 0.01-wide histogram, 5-bin smoothed) is the lit population's, and per
-    channel the median ratio of the pixels whose green log ratio is within ``width`` of it is the gain. Returns
-    ``(gain (3,), selection mask (H, W))``.
-    """
+def estimate_gain_lit_mode(linear: np.ndarray, reference: np.ndarray, max_value: float = 255.0,
+                           width: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+    """Global per-channel gain ``I / B`` without a shadow mask: :meth:`VideoPipeline.compensate_gain` with its
+    default estimate (:func:`~noise_shadow_ros.core.scene.background.lit_gain`, which uses that a cast shadow only
+    darkens). Returns ``(gain (3,), the lit selection (H, W))``: the well-exposed pixels whose green log ratio is
+    within ``width`` of the gain's, the population the gain was taken from."""
     ok = _well_exposed(reference, linear, max_value)
     if np.count_nonzero(ok) < 100:
         raise ValueError(f"gain: only {np.count_nonzero(ok)} well-exposed pixels (need >= 100)")
-    log_ratio = np.log(np.maximum(linear, 1e-3) / np.maximum(reference, 1e-3))
-    if start is None:
-        start = np.exp(np.median(log_ratio[ok], axis=0))
-    g = log_ratio[..., 1]
-    upper = ok & (g >= np.log(float(start[1])))
-    edges = np.arange(g[upper].min(), g[upper].max() + 0.02, 0.01)
-    hist, _ = np.histogram(g[upper], edges)
-    smooth = np.convolve(hist, np.ones(5) / 5.0, mode="same")
-    mode = 0.5 * (edges[np.argmax(smooth)] + edges[np.argmax(smooth) + 1])
-    near = ok & (np.abs(g - mode) <= width)
-    return np.exp(np.median(log_ratio[near], axis=0)), near
+    pipe = VideoPipeline(transfer="linear", max_value=max_value, gain_estimate="lit_mode")
+    pipe.compensate_gain(linear.astype(np.float32), reference.astype(np.float32))
+    gain = np.asarray(pipe.last_gain, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        g = np.log(np.maximum(linear[..., 1], 1e-3) / np.maximum(reference[..., 1], 1e-3))
+    return gain, ok & (np.abs(g - np.log(gain[1])) <= width)
 
 
 # -- noise -------------------------------------------------------------------------------------------------------
@@ -255,10 +249,10 @@ def run_istd(paths: dict[str, Path], sigma_encoded: float = 2.0, transfer_name: 
     free_lin = transfer.linearise(free_u8, max_value)
 
     # gain, never with the truth mask
-    pipe = VideoPipeline(transfer=transfer)
+    pipe = VideoPipeline(transfer=transfer, gain_estimate="median")
     pipe.compensate_gain(shadow_lin, free_lin)
     gain_median = np.asarray(pipe.last_gain, dtype=np.float64)
-    gain_mode, lit = estimate_gain_upper_mode(shadow_lin, free_lin, max_value, start=gain_median)
+    gain_mode, lit = estimate_gain_lit_mode(shadow_lin, free_lin, max_value)
     ok = _well_exposed(free_lin, shadow_lin, max_value)
     gain_truth = np.median(shadow_lin[ok & ~truth] / free_lin[ok & ~truth], axis=0)
 
@@ -309,12 +303,12 @@ def run_istd(paths: dict[str, Path], sigma_encoded: float = 2.0, transfer_name: 
         "files": {k: str(v) for k, v in paths.items()},
         "transfer": transfer.describe(),
         "truth_shadow_share": float(truth.mean()),
-        "gain": {"median": gain_median.round(4).tolist(), "upper_mode": gain_mode.round(4).tolist(),
+        "gain": {"median": gain_median.round(4).tolist(), "lit_mode": gain_mode.round(4).tolist(),
                  "truth_mask": gain_truth.round(4).tolist(),
                  "median_error": (gain_median / gain_truth - 1).round(4).tolist(),
-                 "upper_mode_error": (gain_mode / gain_truth - 1).round(4).tolist(),
-                 "upper_mode_selected_share": float(lit.mean()),
-                 "upper_mode_selected_in_truth_shadow": float((lit & truth).sum() / max(lit.sum(), 1))},
+                 "lit_mode_error": (gain_mode / gain_truth - 1).round(4).tolist(),
+                 "lit_mode_selected_share": float(lit.mean()),
+                 "lit_mode_selected_in_truth_shadow": float((lit & truth).sum() / max(lit.sum(), 1))},
         "noise": {"assumed_sigma_encoded": float(sigma_encoded),
                   "pair_spread_encoded_lit": spread.round(3).tolist()},
         "diagnostic_green_gain_by_level": levels,
@@ -374,9 +368,9 @@ def print_table(result: dict) -> None:
     fmt = lambda v: " ".join(f"{x:.3f}" for x in v)  # noqa: E731
     print(f"ISTD {result['triplet']} (one triplet: a smoke test, not a score); transfer {result['transfer']}; "
           f"truth shadow {100 * result['truth_shadow_share']:.1f} % of the image")
-    print(f"gain I/B (linear, R G B): pipeline median {fmt(g['median'])} | upper mode {fmt(g['upper_mode'])} | "
+    print(f"gain I/B (linear, R G B): pipeline median {fmt(g['median'])} | lit mode {fmt(g['lit_mode'])} | "
           f"with truth mask {fmt(g['truth_mask'])}")
-    print(f"  error vs mask-measured: median {fmt(g['median_error'])}, upper mode {fmt(g['upper_mode_error'])}")
+    print(f"  error vs mask-measured: median {fmt(g['median_error'])}, lit mode {fmt(g['lit_mode_error'])}")
     n = result["noise"]
     print(f"noise: assumed {n['assumed_sigma_encoded']:.2f} DN encoded (constant); robust spread of the pair "
           f"difference on lit pixels {fmt(n['pair_spread_encoded_lit'])} DN (the 'pair noise' row)")

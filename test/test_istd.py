@@ -39,17 +39,17 @@ def result():
 
 
 # -- synthetic, known truth ----------------------------------------------------------------------------------------
-def test_upper_mode_gain_ignores_a_large_shadow():
+def test_lit_mode_gain_ignores_a_large_shadow():
     """45 % of the pixels in shadow (ratio 0.3 of the lit gain, 5 % spread): the plain median of I/B is pulled down,
-    the upper mode recovers the lit gain (2.0, 1.8, 1.6) within 1 %."""
+    the lit mode recovers the lit gain (2.0, 1.8, 1.6) within 1 %."""
     rng = np.random.default_rng(1)
     reference = rng.uniform(20, 110, (200, 200, 3)).astype(np.float32)
     gain = np.array([2.0, 1.8, 1.6], np.float32)
     image = reference * gain * rng.normal(1.0, 0.05, reference.shape).astype(np.float32)
     image[:90] *= 0.3
     plain = np.median(image / reference, axis=(0, 1))
-    assert np.all(plain < 0.95 * gain)  # the bias the upper mode removes (about -6 %)
-    estimate, selected = bench.estimate_gain_upper_mode(image, reference)
+    assert np.all(plain < 0.95 * gain)  # the bias the lit mode removes (about -6 %)
+    estimate, selected = bench.estimate_gain_lit_mode(image, reference)
     np.testing.assert_allclose(estimate, gain, rtol=0.01)
     assert not selected[:90].any()
 
@@ -76,10 +76,10 @@ def test_relight_inverts_the_fitted_line():
 def test_gain_without_mask_is_near_the_mask_measured_one(result):
     """Upper mode: -4.3 / -4.0 / -5.3 % off the mask-measured gain (the pipeline's median: -15 / -11 / -10 %)."""
     gain = result["gain"]
-    upper = np.abs(gain["upper_mode_error"])
+    upper = np.abs(gain["lit_mode_error"])
     assert np.all(upper < 0.08), gain
     assert np.all(upper < np.abs(gain["median_error"])), gain
-    assert gain["upper_mode_selected_in_truth_shadow"] < 0.1, gain  # measured 2.7 %
+    assert gain["lit_mode_selected_in_truth_shadow"] < 0.1, gain  # measured 2.7 %
 
 
 def test_most_true_shadow_is_not_reported_as_change(result):

@@ -20,7 +20,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-__all__ = ["SelfUpdatingBackground"]
+__all__ = ["SelfUpdatingBackground", "lit_gain", "median_rows"]
 
 LABEL_UNCHANGED, LABEL_SHADOW, LABEL_UNKNOWN, LABEL_CHANGE = 0, 50, 170, 255
 
@@ -38,6 +38,38 @@ def median_rows(a: np.ndarray) -> np.ndarray:
     if n % 2:
         return part[:, half].copy()
     return np.add(part[:, :half].max(axis=1), part[:, half]) / 2   # np.median's mean of the two, same dtype
+
+
+def lit_gain(ratio: np.ndarray, width: float = 0.1, bin_width: float = 0.01) -> np.ndarray:
+    """Global per-channel gain (3,) from the ratios ``I / B`` (3, K) of well-exposed pixels, robust to a large
+    cast shadow: a shadow only darkens, so the static lit population is the mode of the green log ratio at or
+    above its median (a ``bin_width`` histogram over +-1 around the median, 5-bin smoothed). The gain is, per
+    channel, the median ratio of the pixels whose green log ratio lies within ``width`` of that mode.
+
+    The plain median (``median_rows``) is pulled down by the shadowed share: on ISTD's 114-5 pair, 38 % in
+    shadow, it is 10-15 % low, this estimate 4 % (``bench/bench_istd.py``). With no shadow the two agree (the mode
+    is then next to the median). Falls back to the median when fewer than 50 pixels are near the mode."""
+    ratio = np.asarray(ratio)
+    if ratio.ndim != 2 or ratio.shape[0] != 3:
+        raise ValueError(f"lit_gain: ratio must be (3, K), got shape {ratio.shape}")
+    if ratio.shape[1] == 0:
+        raise ValueError("lit_gain: no pixels")
+    if not np.issubdtype(ratio.dtype, np.floating):
+        ratio = ratio.astype(np.float64)
+    g = np.log(np.maximum(ratio[1], ratio.dtype.type(1e-6)))
+    start = float(median_rows(g[None, :])[0])
+    bins = int(round(2.0 / bin_width))
+    code = ((g - ratio.dtype.type(start - 1.0)) * ratio.dtype.type(1.0 / bin_width)).astype(np.int64)
+    code = code[(code >= 0) & (code < bins)]  # astype truncates towards 0: -0.5 -> 0 joins bin 0 (harmless)
+    hist = np.bincount(code, minlength=bins).astype(np.float64)
+    smooth = np.convolve(hist, np.ones(5) / 5.0, mode="same")
+    first = bins // 2  # the median's bin
+    mode_bin = first + int(np.argmax(smooth[first:]))
+    mode = start - 1.0 + (mode_bin + 0.5) * bin_width
+    near = np.abs(g - ratio.dtype.type(mode)) <= ratio.dtype.type(width)
+    if np.count_nonzero(near) < 50:
+        return median_rows(ratio)
+    return median_rows(np.compress(near, ratio, axis=1))
 
 
 class SelfUpdatingBackground:

@@ -34,7 +34,7 @@ import numpy as np
 
 from noise_shadow_ros.core.detect.common import chi_square_bound
 
-from .background import SelfUpdatingBackground, median_rows
+from .background import SelfUpdatingBackground, lit_gain, median_rows
 from .geometry import ShadowDirection, shadow_side_split
 from .scene_noise import SceneNoise, SceneNoiseEstimator
 from .scene_shadow import SceneShadowModel
@@ -319,6 +319,8 @@ class VideoPipeline:
         change test's noise.
     postfilter : the size filter (thesis 5.7) and the two below.
     gain_compensation : divide out a global per-channel gain per frame (auto-exposure; :meth:`compensate_gain`).
+    gain_estimate : how that gain is estimated: "lit_mode" (:func:`~.background.lit_gain`, robust to a large cast
+        shadow) or "median" (the median ratio, biased low by the shadowed share).
     enclosed_fraction : fill holes of the change mask enclosed by change up to this share of the image.
     hull : shadow pixels inside the convex hull of a change blob become change (:func:`hull_fill`).
     hull_min_area : the smallest change blob (px) whose hull is filled.
@@ -346,6 +348,7 @@ class VideoPipeline:
         dynamic_variance: bool = True,
         postfilter: bool = True,
         gain_compensation: bool = True,
+        gain_estimate: str = "lit_mode",
         enclosed_fraction: float = 0.05,
         hull: bool = True,
         hull_min_area: int = 30,
@@ -369,6 +372,9 @@ class VideoPipeline:
         self.dynamic_variance = bool(dynamic_variance)
         self.postfilter = bool(postfilter)
         self.gain_compensation = bool(gain_compensation)
+        if gain_estimate not in ("lit_mode", "median"):
+            raise ValueError(f"gain_estimate must be 'lit_mode' or 'median', got {gain_estimate!r}")
+        self.gain_estimate = gain_estimate
         self.enclosed_fraction = float(enclosed_fraction)
         self.hull = bool(hull)
         self.hull_min_area = int(hull_min_area)
@@ -520,8 +526,9 @@ class VideoPipeline:
         return labels
 
     def compensate_gain(self, linear: np.ndarray, reference: np.ndarray) -> np.ndarray:
-        """Divide out a global per-channel gain (camera auto-exposure, a cloud over the sun): the median of
-        ``I / B`` over well-exposed pixels, most of which show the static scene."""
+        """Divide out a global per-channel gain (camera auto-exposure, a cloud over the sun), estimated from
+        ``I / B`` over well-exposed pixels, most of which show the static scene: their lit mode
+        (:func:`~.background.lit_gain`) or their median (``gain_estimate``)."""
         well = (reference > 2.0) & (reference < 0.95 * self.max_value)
         ok = well[..., 0] & well[..., 1] & well[..., 2]
         if np.count_nonzero(ok) < 100:
@@ -531,7 +538,7 @@ class VideoPipeline:
             ratio = linear[::step, ::step] / reference[::step, ::step]
         # the well-exposed pixels' ratios, one contiguous row per channel (the same values as indexing them)
         ratio = np.compress(ok[::step, ::step].ravel(), ratio.transpose(2, 0, 1).reshape(3, -1), axis=1)
-        gain = median_rows(ratio)
+        gain = lit_gain(ratio) if self.gain_estimate == "lit_mode" else median_rows(ratio)
         if not np.all(np.isfinite(gain)) or np.any(gain <= 0):
             return linear
         self.last_gain = gain
