@@ -20,7 +20,7 @@ test can separate it), as ``obj-mm``. ``shadow_likelihood`` (noise at the shadow
 comparison at each depth.
 
     source scripts/dev-env.sh && python bench/bench_shadow_depth.py [--ratios 0.35 0.5 1 2 4]
-        [--floor mixed|off_chart] [--light-radius 5] [--cameras i400_ccd cmos] [--seeds 0 1] [--frames 4] [--json]
+        [--floor mixed|off_chart] [--light-radius 5] [--figure PNG] [--cameras i400_ccd cmos] [--seeds 0 1] [--frames 4] [--json]
 """
 from __future__ import annotations
 
@@ -83,6 +83,44 @@ def run_depth(ratio, light_radius, cameras, seeds, frames, size, floor="mixed"):
     return totals, no_metamer
 
 
+def depth_figure(rows, path, floor="mixed", light_radius=5.0):
+    """Shadow % against the share of the full light the umbra keeps, one line a method, the thesis's figures as
+    dashed levels (their depth is not stated); written atomically as PNG."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from noise_shadow_ros.core.profile_io import atomic_write_bytes
+
+    kept = [100 * r["ambient_share"] for r in rows]
+    fig, ax = plt.subplots(figsize=(7.0, 4.4))
+    styles = {"noise_limited_19": ("noise_limited, 19 lines", "tab:orange"),
+              "noise_limited_131": ("noise_limited, 131 lines", "tab:red"),
+              "noise_limited_131_pf": ("noise_limited, 131 + post-filter", "tab:purple"),
+              "shadow_likelihood": ("shadow_likelihood (ours)", "tab:green")}
+    for m, (label, colour) in styles.items():
+        ax.plot(kept, [100 * r[m]["shadow"] for r in rows], "o-", color=colour, label=label)
+    for key, colour, text in (("noise_limited_19", "tab:orange", "thesis, 19"), ("noise_limited_131", "tab:red",
+                              "thesis, 131"), ("noise_limited_131_pf", "tab:purple", "thesis, 131 + filter")):
+        ax.axhline(100 * THESIS[key], color=colour, ls="--", lw=0.8)
+        ax.text(min(kept), 100 * THESIS[key] + 0.4, text, color=colour, fontsize=7)
+    ax.axvline(100 / 3, color="grey", ls=":", lw=0.8)
+    ax.text(100 / 3 + 0.5, ax.get_ylim()[0] + 1, "default indoor pair", color="grey", fontsize=7, rotation=90)
+    ax.set_xlabel("light kept in the umbra (% of ambient + direct)")
+    ax.set_ylabel("true shadow pixels not called change (%)")
+    ax.set_title(f"Shadow % against shadow depth (indoor lamps, {floor} floor, {light_radius:g} deg lamp)", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=110)
+    plt.close(fig)
+    return atomic_write_bytes(path, buffer.getvalue())
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--ratios", type=float, nargs="+", default=[0.25, 0.35, 0.5, 0.75, 1.0, 1.5, 2.0, 4.0],
@@ -95,6 +133,7 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     parser.add_argument("--frames", type=int, default=4)
     parser.add_argument("--size", default="320x240")
+    parser.add_argument("--figure", metavar="PNG", help="also draw shadow %% against depth into this PNG")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     size = bd._parse_size(args.size)
@@ -110,6 +149,8 @@ def main(argv=None) -> int:
         row["speckle"] = speckle_share(row["noise_limited_131"]["shadow"], row["noise_limited_131_pf"]["shadow"])
         rows.append(row)
     elapsed = time.perf_counter() - started
+    if args.figure:
+        depth_figure(rows, args.figure, args.floor, args.light_radius)
     if args.json:
         print(json.dumps({"rows": rows, "thesis": THESIS, "light_radius_deg": args.light_radius, "floor": args.floor,
                           "cameras": args.cameras, "seeds": args.seeds, "frames": args.frames, "size": args.size,
