@@ -57,7 +57,10 @@ PEERS = ("mog2", "knn")
 #: scene settings beyond the named pairs: (pair, shadows_scene options). ``indoor_light``: the indoor pair with
 #: the light shadows under which the thesis's method reaches its figures (ambient 74 % of the full light, a
 #: 10 deg lamp: wide penumbrae); see bench/bench_noise_limited.py for why depth decides.
-SCENE_VARIANTS = {"indoor_light": ("indoor", {"direct_to_ambient": 0.35, "light_radius_deg": 10.0})}
+#: ``indoor_offchart``: the indoor pair over a floor with no chart colour (like the thesis's photographs and cloth),
+#: where each shadow line comes from the nearest calibration line: the 19 -> 131-line gain of 5.6 shows there.
+SCENE_VARIANTS = {"indoor_light": ("indoor", {"direct_to_ambient": 0.35, "light_radius_deg": 10.0}),
+                  "indoor_offchart": ("indoor", {"floor": "off_chart"})}
 THESIS = {"noise_limited_131": (0.9322, 0.8713), "noise_limited_131_pf": (0.9517, 0.9561),
           "noise_limited_19": (0.9320, 0.7765), "fixed_threshold": (0.9133, 0.8370)}
 
@@ -348,7 +351,7 @@ def main(argv=None) -> int:
     parser.add_argument("--frames", type=int, default=8)
     parser.add_argument("--size", default="320x240", help="scene size for the accuracy runs")
     parser.add_argument("--cameras", nargs="+", default=["i400_ccd", "cmos"])
-    parser.add_argument("--pairs", nargs="+", default=["indoor", "outdoor", "indoor_light"],
+    parser.add_argument("--pairs", nargs="+", default=["indoor", "outdoor", "indoor_light", "indoor_offchart"],
                         help=f"illumination pairs, or the scene variants {sorted(SCENE_VARIANTS)}")
     parser.add_argument("--runs", type=int, default=15, help="timed frames per round for the fps figures")
     parser.add_argument("--quick", action="store_true", help="one seed, one camera, 2 frames, few timing runs")
@@ -381,13 +384,13 @@ def main(argv=None) -> int:
 
     print(f"scenes: {source} shadows scenes, {size[0]}x{size[1]}, seeds {args.seeds}, cameras {args.cameras}, "
           f"{args.frames} frames each; true noise (@measured: measured noise profile), calibrated illuminant")
-    header = (f"{'pair':8s} {'method':31s} {'object%':>8s} {'obj-mm%':>8s} {'shadow%':>8s} {'eta%':>7s} {'xi%':>7s} "
+    header = (f"{'pair':15s} {'method':31s} {'object%':>8s} {'obj-mm%':>8s} {'shadow%':>8s} {'eta%':>7s} {'xi%':>7s} "
               f"{'prec':>6s} {'recall':>6s} {'F':>6s} {'F-mm':>6s} {'FA%':>6s}")
     print(header)
     for pair, table in per_pair.items():
         for n in names:
             s = table[n]
-            print(f"{pair:8s} {n:31s} {100 * s['object']:8.2f} {100 * s['object_excluding_metamers']:8.2f} "
+            print(f"{pair:15s} {n:31s} {100 * s['object']:8.2f} {100 * s['object_excluding_metamers']:8.2f} "
                   f"{100 * s['shadow']:8.2f} {100 * s['eta']:7.2f} "
                   f"{100 * s['xi']:7.2f} {s['precision']:6.3f} {s['recall']:6.3f} {s['f_measure']:6.3f} "
                   f"{s['f_measure_excluding_metamers']:6.3f} {100 * s['false_alarm_rate']:6.2f}")
@@ -435,6 +438,10 @@ def main(argv=None) -> int:
             and light["noise_limited_131_pf"]["shadow"] >= 0.95)
         targets["noise_limited_19_indoor_light_shadow_below_131"] = (
             light["noise_limited_19"]["shadow"] < light["noise_limited_131"]["shadow"])
+    off = per_pair.get("indoor_offchart")
+    if off:  # 5.6: interpolated lines matter where no surface is on the chart
+        targets["noise_limited_19_indoor_offchart_shadow_below_131"] = (
+            off["noise_limited_19"]["shadow"] < off["noise_limited_131"]["shadow"])
     named = [t for p, t in per_pair.items() if p not in SCENE_VARIANTS]  # "all pairs": the named pairs
     # "every scene": the named pairs' scenes (the issue's); the variants' are checked on a line of their own
     named_scenes = [s for scene_id, s in by_scene.items() if scene_id.split("/")[0] not in SCENE_VARIANTS]
