@@ -470,6 +470,14 @@ def main(argv=None) -> int:
     print("\ntargets:")
     for k, v in targets.items():
         print(f"  {'MET ' if v else 'MISS'} {k}")
+    print("why the known misses miss (see the README's Limitations):\n"
+          "  noise_limited_131_indoor_*: the thesis's noise at the reference's P_G is too small for shadows that keep "
+          "a third of the light;\n    its figures match shadows that keep about two thirds or more "
+          "(bench/bench_shadow_depth.py, bench/bench_noise_limited.py)\n"
+          "  *_object>=97 / *_F>=0.90 with the metamer: one object per scene has the shadowed rug's colour by "
+          "construction;\n    the *_excluding_metamers lines score without it\n"
+          "  shadow_likelihood (2 sigma) F: 4.5 % of unchanged pixels flagged by chance; the _fa variant tests change "
+          "at its own level")
     if args.json:
         print(json.dumps({"scene_source": source, "size": list(size), "seeds": args.seeds, "cameras": args.cameras,
                           "frames": args.frames, "per_pair": {p: {n: {k: v for k, v in s.items() if k != "counts"}
