@@ -154,7 +154,7 @@ def main(argv=None) -> int:
     if args.json:
         print(json.dumps({"rows": rows, "thesis": THESIS, "light_radius_deg": args.light_radius, "floor": args.floor,
                           "cameras": args.cameras, "seeds": args.seeds, "frames": args.frames, "size": args.size,
-                          "seconds": elapsed}, indent=2))
+                          "seconds": elapsed}))
         return 0
     print(f"indoor pair (FL2 ambient + A halogen), {args.floor} floor, lamp radius {args.light_radius:g} deg, {args.size}, cameras "
           f"{args.cameras}, seeds {args.seeds}, {args.frames} frames each; true noise, calibrated illuminant")
