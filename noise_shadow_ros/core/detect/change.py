@@ -179,17 +179,24 @@ def changed_indices(state: ChangeReference, comparison: np.ndarray, confidence: 
     return index
 
 
+def _inner_cube(confidence, max_candidates):
+    """The half-width (sigma) of the integer cube inside which ``D^2 <= q`` surely holds, ``sqrt(q / 3)``; None
+    when the share of unchanged pixels expected outside it exceeds ``max_candidates`` (low confidence: then
+    the full computation is cheaper)."""
+    half_width = np.sqrt(chi_square_bound(confidence, 3) / 3.0)
+    expected = 1.0 - math.erf(half_width / math.sqrt(2.0)) ** 3
+    return half_width if expected <= max_candidates else None
+
+
 def _changed_indices_numpy(state, comparison, confidence, statistic, max_candidates):
     if comparison.dtype in (np.uint8, np.uint16) and comparison.shape == state.reference.shape:
         if statistic == "any_channel":
             low, high = state.cube(confidence, comparison.dtype)
             return np.flatnonzero(cv2.inRange(comparison, low, high) == 0)
         bound = chi_square_bound(confidence, 3)
-        half_width = np.sqrt(bound / 3.0)
-        # share of unchanged pixels outside the cube: if it is large, the full computation is cheaper
-        expected = 1.0 - math.erf(half_width / math.sqrt(2.0)) ** 3
+        half_width = _inner_cube(confidence, max_candidates)
         candidates = None
-        if expected <= max_candidates:
+        if half_width is not None:
             low, high = state.cube(half_width, comparison.dtype)
             candidates = np.flatnonzero(cv2.inRange(comparison, low, high) == 0)
         if candidates is not None and candidates.size <= max_candidates * comparison.shape[0] * comparison.shape[1]:
@@ -226,9 +233,8 @@ def _changed_indices_numba(state, comparison, confidence, statistic, max_candida
             inside = cv2.inRange(comparison, low, high).reshape(-1)
             count, _ = kernels.changed_outside(inside, flat, state.rows(), bound, False, valid_flat, out)
             return out[:count]
-        half_width = np.sqrt(chi_square_bound(confidence, 3) / 3.0)
-        expected = 1.0 - math.erf(half_width / math.sqrt(2.0)) ** 3
-        if expected <= max_candidates:
+        half_width = _inner_cube(confidence, max_candidates)
+        if half_width is not None:
             low, high = state.cube(half_width, comparison.dtype)
             inside = cv2.inRange(comparison, low, high).reshape(-1)
             count, outside = kernels.changed_outside(inside, flat, state.rows(), bound, True, valid_flat, out)

@@ -553,11 +553,8 @@ class ShadowLikelihood(ShadowClassifier):
             comparison = comparison.astype(np.float32)  # what the reference code's gather does
         h, w = comparison.shape[:2]
         out = np.empty(index.size, dtype=bool)
-        intensity = state["intensity"]
-        if intensity.dtype != np.float32 or not intensity.flags.c_contiguous:
-            intensity = state["intensity"] = np.ascontiguousarray(intensity, dtype=np.float32)
         shadow_likelihood_classify(np.ascontiguousarray(comparison).reshape(-1, 3),
-                                   np.ascontiguousarray(index, dtype=np.int64), state["pack"], intensity,
+                                   np.ascontiguousarray(index, dtype=np.int64), state["pack"], state["intensity"],
                                    self.noise.offset.astype(np.float32), bound, max(0, self.iterations),
                                    self.demosaic_mixing, np.float32(confidence), w, h, out)
         return out

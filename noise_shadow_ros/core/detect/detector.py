@@ -244,9 +244,11 @@ class Detector:
         method = method or self._method
         if method not in self._classifiers:
             cls = SHADOW_CLASSIFIERS[method]
-            options = ({"offset_sigma": self.offset_noise, "demosaic_mixing": self.demosaic_mixing,
-                        "backend": self._backend} if method == "shadow_likelihood"
-                       else {"backend": self._backend} if method == "noise_limited" else {})
+            options = {}
+            if method in ("noise_limited", "shadow_likelihood"):  # the methods with compiled kernels
+                options["backend"] = self._backend
+            if method == "shadow_likelihood":
+                options.update(offset_sigma=self.offset_noise, demosaic_mixing=self.demosaic_mixing)
             self._classifiers[method] = cls(self.noise_table, self.illuminant, self._lines, self.reference_frames,
                                             **options)
         return self._classifiers[method]
@@ -343,9 +345,8 @@ class Detector:
             shadow_mask = np.zeros((h, w), dtype=bool)
             shadow_free = np.array(raw, copy=True, order="C")
             scatter_outputs(index, shadow_of_changed, self._invalid_index,
-                            self._cast_reference(shadow_free.dtype).reshape(-1, 3), shadow_free.reshape(-1, 3),
-                            labels.reshape(-1), change_mask.reshape(-1), shadow_mask.reshape(-1),
-                            shadow_free.reshape(-1, 3))
+                            self._cast_reference(shadow_free.dtype).reshape(-1, 3), labels.reshape(-1),
+                            change_mask.reshape(-1), shadow_mask.reshape(-1), shadow_free.reshape(-1, 3))
             n_shadow = int(np.count_nonzero(shadow_of_changed))
             return self._result(labels, change_mask, shadow_mask, shadow_free, index, change_k, total,
                                 (t0, t1, t2, time.perf_counter()), (index.size - n_shadow, n_shadow))

@@ -469,10 +469,10 @@ def noise_limited_classify(flat, index, pack, offset, table, grid, out):
 
 
 @_jit
-def scatter_outputs(index, shadow, invalid, reference, flat, labels, change_mask, shadow_mask, shadow_free):
+def scatter_outputs(index, shadow, invalid, reference, labels, change_mask, shadow_mask, shadow_free):
     """Labels (0 / 50 / 170 / 255), masks and the shadow-free image (4.20) from the changed flat ``index``,
     its ``shadow`` flags and the ``invalid`` flat indices; ``labels`` and the masks arrive zeroed, and
-    ``shadow_free`` (P, 3) a copy of the comparison ``flat``; ``reference`` (P, 3) in the comparison's dtype."""
+    ``shadow_free`` (P, 3) a copy of the comparison; ``reference`` (P, 3) in the comparison's dtype."""
     for i in range(index.shape[0]):
         p = index[i]
         if shadow[i]:
@@ -519,11 +519,10 @@ def warm_up() -> float | None:
                 changed_full(image, reference, np.zeros((p, 3), level_type), np.ones((3, 4), np.float32),
                              np.float32(1.0), True, valid, out)
             shadow_likelihood_classify(image, index, pack, np.zeros(p, np.float32), offset, np.float32(1.0), 1, True,
-                                       np.float32(2.0), 3, 2,
-                                       np.zeros(p, dtype=np.bool_))
+                                       np.float32(2.0), 3, 2, np.zeros(p, dtype=np.bool_))
             noise_limited_classify(image, index, np.zeros((p, 8), np.float32), offset, np.zeros((4, 1), np.uint8), 1,
                                    np.zeros(p, dtype=np.bool_))
-            scatter_outputs(index, np.zeros(p, dtype=np.bool_), index[:0], image, image, np.zeros(p, np.uint8),
+            scatter_outputs(index, np.zeros(p, dtype=np.bool_), index[:0], image, np.zeros(p, np.uint8),
                             np.zeros(p, np.bool_), np.zeros(p, np.bool_), image.copy())
         small_blob_keep(index, 3, 1, 8)
         _WARM["done"] = True
