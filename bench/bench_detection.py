@@ -246,31 +246,36 @@ def to_8bit_bgr(image, max_value):
 
 
 # ------------------------------------------------------------------------------------------ runs
-def score_scene(camera_name, illumination, seed, frames, size):
+def score_scene(camera_name, illumination, seed, frames, size, methods=None, measured_methods=MEASURED_METHODS,
+                peer_names=PEERS):
+    """Summed confusions of ``methods`` (names in :data:`METHODS`, default all), ``measured_methods`` with the
+    measured noise profile (as ``name@measured``) and the ``peer_names`` on one scene, with and without its
+    metamer object: ``(source, totals, no_metamer)``."""
     noise, illuminant = profiles(camera_name, illumination)
     source, scene = make_scene(camera_name, illumination, frames, size, seed)
     background = scene.background()
     reference = background.astype(np.float64).mean(axis=0)
     max_value = float(noise.max_value)
     detectors = {}
-    for name, (method, kwargs) in METHODS.items():
+    for name in METHODS if methods is None else methods:
+        method, kwargs = METHODS[name]
         det = Detector(noise, illuminant, method=method, reference_frames=len(background), **kwargs)
         det.set_reference(reference)
         detectors[name] = det
-    measured = measured_noise(camera_name) if MEASURED_METHODS else None
-    for name in MEASURED_METHODS:
+    measured = measured_noise(camera_name) if measured_methods else None
+    for name in measured_methods:
         method, kwargs = METHODS[name]
         det = Detector(measured, illuminant, method=method, reference_frames=len(background), **kwargs)
         det.set_reference(reference)
         detectors[name + "@measured"] = det
     peers = {}
-    for name in PEERS:
+    for name in peer_names:
         p = peer(name)
         for b in background:
             p.apply(to_8bit_bgr(b, max_value))
         peers[name] = p
-    totals = {name: Confusion() for name in list(detectors) + list(PEERS)}
-    no_metamer = {name: Confusion() for name in list(detectors) + list(PEERS)}
+    totals = {name: Confusion() for name in list(detectors) + list(peers)}
+    no_metamer = {name: Confusion() for name in list(detectors) + list(peers)}
     for image, truth in scene.frames():
         metamer = getattr(scene, "last_metamer", None)
         truth_nm = truth.copy()

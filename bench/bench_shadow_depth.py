@@ -30,8 +30,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 try:
     import noise_shadow_ros  # noqa: F401
@@ -39,8 +37,7 @@ except ModuleNotFoundError:  # run from a checkout without the package installed
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import bench_detection as bd  # noqa: E402  (the detection bench's scenes, profiles and methods)
-from noise_shadow_ros.core.detect import Detector  # noqa: E402
-from noise_shadow_ros.core.evaluate import Confusion, confusion  # noqa: E402
+from noise_shadow_ros.core.evaluate import Confusion  # noqa: E402
 
 THESIS = {"noise_limited_19": 0.7765, "noise_limited_131": 0.8713, "noise_limited_131_pf": 0.9561,
           "object_131": 0.9322, "object_131_pf": 0.9517}
@@ -60,26 +57,12 @@ def run_depth(ratio, light_radius, cameras, seeds, frames, size, floor="mixed"):
     totals = {m: Confusion() for m in METHODS}
     no_metamer = {m: Confusion() for m in METHODS}
     for camera in cameras:
-        noise, illuminant = bd.profiles(camera, name)  # the chart calibrated under the same light
         for seed in seeds:
-            _, scene = bd.make_scene(camera, name, frames, size, seed)
-            background = scene.background()
-            reference = background.astype(np.float64).mean(axis=0)
-            detectors = {}
+            _, scene_totals, scene_no_metamer = bd.score_scene(camera, name, seed, frames, size, methods=METHODS,
+                                                               measured_methods=(), peer_names=())
             for m in METHODS:
-                method, kwargs = bd.METHODS[m]
-                det = Detector(noise, illuminant, method=method, reference_frames=len(background), **kwargs)
-                det.set_reference(reference)
-                detectors[m] = det
-            for image, truth in scene.frames():
-                metamer = getattr(scene, "last_metamer", None)
-                truth_nm = truth.copy()
-                if metamer is not None:
-                    truth_nm[metamer] = 170  # ignored
-                for m, det in detectors.items():
-                    labels = det.process(image).labels
-                    totals[m] = totals[m] + confusion(labels, truth)
-                    no_metamer[m] = no_metamer[m] + confusion(labels, truth_nm)
+                totals[m] = totals[m] + scene_totals[m]
+                no_metamer[m] = no_metamer[m] + scene_no_metamer[m]
     return totals, no_metamer
 
 

@@ -20,7 +20,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-__all__ = ["SelfUpdatingBackground", "lit_gain", "median_rows"]
+__all__ = ["SelfUpdatingBackground", "channel_rows", "lit_gain", "median_rows"]
 
 LABEL_UNCHANGED, LABEL_SHADOW, LABEL_UNKNOWN, LABEL_CHANGE = 0, 50, 170, 255
 
@@ -38,6 +38,12 @@ def median_rows(a: np.ndarray) -> np.ndarray:
     if n % 2:
         return part[:, half].copy()
     return np.add(part[:, :half].max(axis=1), part[:, half]) / 2   # np.median's mean of the two, same dtype
+
+
+def channel_rows(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """The ``mask`` pixels of an (H, W, 3) image as one contiguous row per channel, (3, K): the same values as
+    ``image[mask].T``, in the layout :func:`median_rows` partitions fastest."""
+    return np.compress(np.asarray(mask).ravel(), image.transpose(2, 0, 1).reshape(3, -1), axis=1)
 
 
 def lit_gain(ratio: np.ndarray, width: float = 0.1, bin_width: float = 0.01) -> np.ndarray:
@@ -145,8 +151,7 @@ class SelfUpdatingBackground:
             # keep their value (shadow, change), so they do not fall behind a slow ramp
             with np.errstate(divide="ignore", invalid="ignore"):
                 ratio = frame / np.maximum(self.background, 1e-3)
-                # the unchanged pixels' ratios, one contiguous row per channel
-                ratio = np.compress(unchanged.ravel(), ratio.transpose(2, 0, 1).reshape(3, -1), axis=1)
+                ratio = channel_rows(ratio, unchanged)  # the unchanged pixels' ratios
                 if ratio.shape[1] >= 600 and not np.isnan(ratio).any():
                     drift = median_rows(ratio)                # what nanmedian computes when nothing is NaN
                 else:

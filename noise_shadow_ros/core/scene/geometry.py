@@ -112,15 +112,16 @@ class ShadowDirection:
                 "axis": None if axis is None else _AXES[axis]}
 
 
+_QUARTER_TURNS = {(1, 0): 0, (0, 1): 3, (-1, 0): 2, (0, -1): 1}  # np.rot90 turns that make an axis point down
+
+
 def _to_down(mask: np.ndarray, axis: tuple[int, int]) -> np.ndarray:
     # rotate so that ``axis`` points down (+y)
-    k = {(1, 0): 0, (0, 1): 3, (-1, 0): 2, (0, -1): 1}[axis]
-    return np.rot90(mask, k)
+    return np.rot90(mask, _QUARTER_TURNS[axis])
 
 
 def _from_down(mask: np.ndarray, axis: tuple[int, int]) -> np.ndarray:
-    k = {(1, 0): 0, (0, 1): 3, (-1, 0): 2, (0, -1): 1}[axis]
-    return np.rot90(mask, -k)
+    return np.rot90(mask, -_QUARTER_TURNS[axis])
 
 
 def run_lengths(stop: np.ndarray, forward: bool = True) -> np.ndarray:

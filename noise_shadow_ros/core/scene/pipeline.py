@@ -34,7 +34,7 @@ import numpy as np
 
 from noise_shadow_ros.core.detect.common import chi_square_bound
 
-from .background import SelfUpdatingBackground, lit_gain, median_rows
+from .background import SelfUpdatingBackground, channel_rows, lit_gain, median_rows
 from .geometry import ShadowDirection, shadow_side_split
 from .scene_noise import SceneNoise, SceneNoiseEstimator
 from .scene_shadow import SceneShadowModel
@@ -536,8 +536,7 @@ class VideoPipeline:
         step = max(1, int(np.sqrt(ok.size / 20000)))
         with np.errstate(divide="ignore", invalid="ignore"):   # outside ``ok``: not used
             ratio = linear[::step, ::step] / reference[::step, ::step]
-        # the well-exposed pixels' ratios, one contiguous row per channel (the same values as indexing them)
-        ratio = np.compress(ok[::step, ::step].ravel(), ratio.transpose(2, 0, 1).reshape(3, -1), axis=1)
+        ratio = channel_rows(ratio, ok[::step, ::step])  # the well-exposed pixels' ratios
         gain = lit_gain(ratio) if self.gain_estimate == "lit_mode" else median_rows(ratio)
         if not np.all(np.isfinite(gain)) or np.any(gain <= 0):
             return linear

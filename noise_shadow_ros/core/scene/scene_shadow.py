@@ -264,33 +264,25 @@ class SceneShadowModel:
         inside = (background > 1.0) & (background < self.max_value * 0.98)
         ok = inside[..., 0] & inside[..., 1] & inside[..., 2]
         green = log_ratio[..., 1]
-        s_bg, s_img = sigmas if sigmas is not None else (None, None)
-        if noise is not None and s_bg is not None and s_img is not None:
-            # the same tests, the noise margin only at the pixels the others leave (elementwise: identical)
-            ok &= (green >= np.log(self.darkest)) & (green <= np.log(self.lightest))
-            if mask is not None:
-                ok &= np.asarray(mask, dtype=bool)
+        ok &= (green >= np.log(self.darkest)) & (green <= np.log(self.lightest))
+        if mask is not None:
+            ok &= np.asarray(mask, dtype=bool)
+        if noise is not None:
+            # darker than the background by the noise margin, tested at the pixels the others leave only
+            # (elementwise: the same as on the whole image); sigmas the caller has are not computed again
+            s_bg, s_img = sigmas if sigmas is not None else (None, None)
             flat = ok.ravel()
             sub = np.flatnonzero(flat)
-            keep = np.ones(sub.size, bool)
             b, i = background.reshape(-1, 3)[sub], image.reshape(-1, 3)[sub]
-            sb, si = np.reshape(s_bg, (-1, 3))[sub], np.reshape(s_img, (-1, 3))[sub]
+            keep = np.ones(sub.size, bool)
             for c in range(3):
-                sigma = np.hypot(sb[:, c], si[:, c])
-                keep &= b[:, c] - i[:, c] > self.margin_sigma * sigma
+                sb = noise.sigma_temporal(c, b[:, c]) if s_bg is None else np.reshape(s_bg, (-1, 3))[sub, c]
+                si = noise.sigma_temporal(c, i[:, c]) if s_img is None else np.reshape(s_img, (-1, 3))[sub, c]
+                keep &= b[:, c] - i[:, c] > self.margin_sigma * np.hypot(sb, si)
             flat[sub[~keep]] = False
         else:
-            if noise is not None:
-                for c in range(3):
-                    sigma = np.hypot(noise.sigma_temporal(c, background[..., c]) if s_bg is None else s_bg[..., c],
-                                     noise.sigma_temporal(c, image[..., c]) if s_img is None else s_img[..., c])
-                    ok &= background[..., c] - image[..., c] > self.margin_sigma * sigma
-            else:
-                darker = image < background
-                ok &= darker[..., 0] & darker[..., 1] & darker[..., 2]
-            ok &= (green >= np.log(self.darkest)) & (green <= np.log(self.lightest))
-            if mask is not None:
-                ok &= np.asarray(mask, dtype=bool)
+            darker = image < background
+            ok &= darker[..., 0] & darker[..., 1] & darker[..., 2]
         index = np.flatnonzero(ok.ravel())
         if index.size:
             r_now = np.log(self.shadow_ratio(background.reshape(-1, 3)[index]))
