@@ -207,8 +207,11 @@ def measured_noise(camera_name):
     return _MEASURED[camera_name]
 
 
-def profiles(camera_name, illumination):
-    key = (camera_name, illumination)
+def profiles(camera_name, illumination, direct_to_ambient=None):
+    """The camera's true noise profile and the illuminant profile calibrated from simulated chart frames of
+    ``illumination`` (a pair or a :data:`SCENE_VARIANTS` name; ``direct_to_ambient`` overrides its ratio),
+    cached."""
+    key = (camera_name, illumination, direct_to_ambient)
     if key not in _PROFILES:
         from noise_shadow_ros.core.illuminant.profile import calibrate_illuminant
         from noise_shadow_ros.core.noise.profile import NoiseProfile
@@ -216,8 +219,8 @@ def profiles(camera_name, illumination):
 
         camera = camera_preset(camera_name)
         illumination, options = SCENE_VARIANTS.get(illumination, (illumination, {}))
-        chart = chart_scene(camera, illumination, frames=8, size=(640, 480), seed=7,
-                            direct_to_ambient=options.get("direct_to_ambient"))
+        ratio = options.get("direct_to_ambient") if direct_to_ambient is None else direct_to_ambient
+        chart = chart_scene(camera, illumination, frames=8, size=(640, 480), seed=7, direct_to_ambient=ratio)
         illuminant = calibrate_illuminant(chart.ambient, chart.lit, boxes=chart.panel_boxes, camera=camera_name,
                                           illumination=illumination, max_value=camera.max_value,
                                           black_level=chart.truth["offset_dn"])

@@ -35,23 +35,13 @@ except ModuleNotFoundError:  # run from a checkout without the package installed
 
 from noise_shadow_ros.core.detect import Detector
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_detection import profiles  # noqa: E402  (true noise, illuminant calibrated from chart frames)
+
 DEPTHS = [("umbra n<0.02", 0.0, 0.02), ("n 0.02-0.3", 0.02, 0.3), ("n 0.3-0.6", 0.3, 0.6), ("n 0.6-0.9", 0.6, 0.9)]
 GREENS = [0.0, 10.0, 30.0, 60.0, 120.0, 250.0, 1000.0, 4096.0]
 VARIANTS = {"nearest/ref": ("nearest", "reference"), "true/ref": ("true", "reference"),
             "nearest/shadowed": ("nearest", "shadowed"), "true/shadowed": ("true", "shadowed")}
-
-
-def profiles(camera_name, illumination, direct_to_ambient=None):
-    from noise_shadow_ros.core.illuminant.profile import calibrate_illuminant
-    from noise_shadow_ros.core.noise.profile import NoiseProfile
-    from noise_shadow_ros.sim import camera_preset, chart_scene
-
-    camera = camera_preset(camera_name)
-    chart = chart_scene(camera, illumination, frames=8, size=(640, 480), seed=7, direct_to_ambient=direct_to_ambient)
-    illuminant = calibrate_illuminant(chart.ambient, chart.lit, boxes=chart.panel_boxes, camera=camera_name,
-                                      illumination=illumination, max_value=camera.max_value,
-                                      black_level=chart.truth["offset_dn"])
-    return NoiseProfile.from_camera_model(camera), illuminant
 
 
 def exact_inside(table, ref, img, ambient, lit, k=2.0, noise_at="reference", samples=201):
