@@ -29,28 +29,9 @@ from noise_shadow_ros.core.detect import (
 )
 from noise_shadow_ros.core.detect.classifiers import shadow_bound, shadow_variance_coefficients
 
+from detect_helpers import AffineNoise, TrueShadowLines
+
 METHODS = sorted(SHADOW_CLASSIFIERS)
-
-
-class AffineNoise:
-    """Read + shot noise: sigma^2 = read^2 + gain * value (DN), the same for every channel."""
-
-    channels = ("R", "G", "B")
-
-    def __init__(self, read=1.0, gain=0.05, max_value=255):
-        self.read, self.gain, self.max_value = read, gain, max_value
-
-    def sigma_temporal(self, channel, value):
-        return np.sqrt(self.read ** 2 + self.gain * np.maximum(np.asarray(value, dtype=float), 0.0))
-
-
-class TrueShadowLines:
-    """Calibration lines of known colours under one known per-channel shadow ratio."""
-
-    def __init__(self, lit, ratio):
-        self.lit = np.asarray(lit, dtype=float)
-        self.ambient = self.lit * np.asarray(ratio, dtype=float)
-        self.names = [f"line{i}" for i in range(len(self.lit))]
 
 
 class TrueModel:

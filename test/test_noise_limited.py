@@ -12,25 +12,8 @@ from noise_shadow_ros.core.detect import LABEL_CHANGE, LABEL_SHADOW, Detector, N
 from noise_shadow_ros.core.detect.classifiers import noise_limited_lines
 from noise_shadow_ros.core.detect.regions import green_levels
 
-
-class AffineNoise:
-    """sigma^2 = read^2 + gain * value (DN), every channel."""
-
-    channels = ("R", "G", "B")
-
-    def __init__(self, read=1.0, gain=0.05, max_value=255):
-        self.read, self.gain, self.max_value = read, gain, max_value
-
-    def sigma_temporal(self, channel, value):
-        return np.sqrt(self.read ** 2 + self.gain * np.maximum(np.asarray(value, dtype=float), 0.0))
-
-
-class Lines:
-    def __init__(self, lit, ratio):
-        self.lit = np.asarray(lit, dtype=float)
-        self.ambient = self.lit * np.asarray(ratio, dtype=float)
-        self.names = [f"line{i}" for i in range(len(self.lit))]
-
+from detect_helpers import AffineNoise
+from detect_helpers import TrueShadowLines as Lines
 
 RATIO = np.array([0.55, 0.6, 0.68])
 
