@@ -144,3 +144,67 @@ def test_attached_step_gives_swept_shadow_back_unless_it_shows_an_object():
     assert np.mean(cast_only[5:-5, 35:-5]) > 0.97       # only chance correlations of the object are given back
     with pytest.raises(ValueError, match="mode"):
         attached_shadow_step(change, swept, img, ref, np.ones_like(img), mode="hull")
+
+
+def _attached_step_full_frame(change, swept, image, reference, variance, radius, mode, share):
+    """The evidence step as first written: the evidence over the whole frame, then the swept pixels' decisions."""
+    swept = swept & change
+    ev = texture_evidence(image, reference, variance, radius, 2.0, 0.6, 0.3 if mode == "cast" else 0.6)
+    if mode == "cast":
+        cast = swept & (ev == EVIDENCE_CAST)
+    elif mode == "object":
+        cast = swept & (ev != EVIDENCE_OBJECT)
+    else:
+        cast = swept & ((ev == EVIDENCE_CAST) | ((ev == 0) & share.flat_is_shadow()))
+        share.update(int(np.count_nonzero(swept & (ev == EVIDENCE_CAST))),
+                     int(np.count_nonzero(swept & (ev == EVIDENCE_OBJECT))))
+    return change & ~cast
+
+
+def test_attached_step_at_the_swept_pixels_equals_the_full_frame_evidence_on_street_frames():
+    """The step computes its windows only around the swept pixels (texture_correlation_at): on frames of a
+    simulated street through the default pipeline, the same values, masks and scene share as the evidence
+    computed over the whole frame, for every mode."""
+    from noise_shadow_ros.core.scene.attached import SweptShare, texture_correlation, texture_correlation_at
+    from noise_shadow_ros.core.scene.pipeline import VideoPipeline, _noise_sigma
+    from noise_shadow_ros.sim.street import street_scene
+
+    scene = street_scene(size=(96, 72), frames=40, seed=5, objects="people", n_objects=2, speed=2.0,
+                         jpeg_quality=85, first_enter=0)
+    pipe = VideoPipeline(transfer="srgb")
+    pipe.calibrate([scene.frame(k)[0] for k in range(16)])
+    pipe.keep_details = True
+    checked = 0
+    shares = {m: (SweptShare(min_evidence=20), SweptShare(min_evidence=20)) for m in ("object", "cast", "scene")}
+    for k in range(16, 40):
+        pipe.process(scene.frame(k)[0])
+        d = pipe.last_details
+        image, reference = d["linear"], d["reference"]
+        variance = _noise_sigma(pipe.noise, image) ** 2
+        # the mask the step saw: the final change and the pixels it gave back to the shadow
+        change, swept = d["change"] | d.get("attached_cast", False), d["shadow_test"]
+        if not (swept & change).any():
+            continue
+        checked += 1
+        flat = np.flatnonzero(swept & change)
+        rho, snr2 = texture_correlation(image, reference, variance, 3)
+        rho_at, snr2_at = texture_correlation_at(image, reference, variance, flat, 3)
+        np.testing.assert_array_equal(rho_at, rho.ravel()[flat])
+        np.testing.assert_array_equal(snr2_at, snr2.ravel()[flat])
+        for mode, (fast_share, full_share) in shares.items():
+            fast = attached_shadow_step(change, swept, image, reference, variance, mode=mode, share=fast_share)
+            full = _attached_step_full_frame(change, swept, image, reference, variance, 3, mode, full_share)
+            np.testing.assert_array_equal(fast, full)
+            assert (fast_share.cast, fast_share.object) == (full_share.cast, full_share.object)
+    assert checked >= 3
+    # any pixels: isolated ones at the corners of 16-px tiles apart from each other (each its own box, whose
+    # crop must reach beyond it), at the image's corners, and scattered ones
+    where = np.zeros(image.shape[:2], bool)
+    where[[16, 31, 48, 63, 0, 71, 0, 71], [16, 63, 31, 48, 0, 0, 95, 95]] = True
+    where_scattered = np.random.default_rng(0).random(image.shape[:2]) < 0.03
+    for radius in (1, 3, 5):
+        rho, snr2 = texture_correlation(image, reference, variance, radius)
+        for mask in (where, where_scattered):
+            rho_at, snr2_at = texture_correlation_at(image, reference, variance, np.flatnonzero(mask), radius)
+            np.testing.assert_array_equal(rho_at, rho[mask])
+            np.testing.assert_array_equal(snr2_at, snr2[mask])
