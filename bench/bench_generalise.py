@@ -119,10 +119,18 @@ PEERS = ("MOG2", "KNN", "Cucchiara")
 DEFAULT_CACHE = ROOT / "bench_output" / "generalise_cache"
 DATA = ROOT.parent / "shared" / "data"
 
+def _former_prior() -> tuple[np.ndarray, np.ndarray]:
+    """The former default prior: the simulator's outdoor sun/sky pair on the ColorChecker, handed to the model."""
+    from noise_shadow_ros.sim import prior_surfaces
+
+    ambient, lit, _ = prior_surfaces("outdoor")
+    return ambient, lit
+
+
 #: candidate variants of ours for ``--choose`` (pipeline options on top of the defaults)
 CHOICE_GRID: dict[str, dict] = {
     "former shadow model": {"attached_evidence": False,
-                            "shadow_options": {"prior": "outdoor", "umbra": "quantile",
+                            "shadow_options": {"prior": _former_prior(), "umbra": "quantile",
                                                "chroma_tolerance_unlearned": 0.0}},
     "scene model, hull only": {"attached_evidence": False},
     "scene model, hull + cast evidence": {"attached_evidence": "cast"},

@@ -101,6 +101,14 @@ DEFAULT_DATA = ROOT.parent / "shared" / "data" / "istd"
 FILES = {"shadow": "_shadow.png", "free": "_shadow_free_original.png", "mask": "_shadow_mask.png"}
 
 
+def outdoor_prior(max_value: float = 255.0) -> tuple[np.ndarray, np.ndarray]:
+    """The simulator's outdoor sun/sky pair on the ColorChecker, handed to the shadow model as its prior."""
+    from noise_shadow_ros.sim import prior_surfaces
+
+    ambient, lit, _ = prior_surfaces("outdoor", max_value=max_value)
+    return ambient, lit
+
+
 # -- data ----------------------------------------------------------------------------------------------------------
 def find_triplet(data: Path = DEFAULT_DATA, name: str = NAME) -> dict[str, Path] | None:
     """Paths of the triplet's three files in ``data`` or ``data/<name>`` (the README's layout), or None."""
@@ -271,7 +279,8 @@ def run_istd(paths: dict[str, Path], sigma_encoded: float = 2.0, transfer_name: 
         target = transfer.encode(reference, max_value)
         # "ours (prior)" is the shadow model before it has seen any shadow: the sun/sky prior (the default prior
         # is neutral, which knows nothing to test); the learned rows start from the default
-        model = SceneShadowModel(max_value=max_value, **({"prior": "outdoor"} if label == "ours (prior)" else {}))
+        model = SceneShadowModel(max_value=max_value,
+                                 **({"prior": outdoor_prior(max_value)} if label == "ours (prior)" else {}))
         candidates = 0
         if label != "ours (prior)":
             candidates = model.update(shadow_lin, reference, noise)

@@ -82,6 +82,29 @@ def test_street_response_jpeg_and_exposure_steps_act_and_are_reproducible():
 
 
 # ---------------------------------------------------------------- the shadow model
+def test_the_core_never_imports_the_simulator_and_is_handed_its_prior():
+    """The scene path (pipeline, shadow model with either built-in prior) loads no ``noise_shadow_ros.sim``; a
+    prior rendered by the simulator is handed in as (ambient, lit) and reproduces the light's ratios."""
+    import subprocess
+    import sys
+
+    code = ("import sys\n"
+            "from noise_shadow_ros.core.scene.pipeline import VideoPipeline\n"
+            "from noise_shadow_ros.core.scene.scene_shadow import SceneShadowModel\n"
+            "VideoPipeline(); SceneShadowModel(prior='outdoor'); SceneShadowModel()\n"
+            "print(sorted(m for m in sys.modules if m.startswith('noise_shadow_ros.sim')))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]", out.stdout
+    from noise_shadow_ros.sim import prior_surfaces
+
+    ambient, lit, description = prior_surfaces("outdoor")
+    model = SceneShadowModel(prior=(ambient, lit))
+    assert model.prior_source == "given" and "outdoor" in description
+    ratio = model.shadow_ratio(lit)
+    np.testing.assert_allclose(np.median(ratio / (ambient / lit), axis=0), 1.0, atol=0.05)
+
+
 def test_neutral_model_learns_a_coloured_shadow_it_was_not_told_about():
     """A sodium-lit shadow (deep, strongly coloured) among darker objects: the neutral prior knows nothing of it;
     the umbra (mode) and its colour are learned within the tolerance, where the former outdoor prior is off."""

@@ -225,7 +225,7 @@ def test_shadow_ratios_approach_simulator_truth():
 
     scene = sim.shadows_scene("i400_ccd", "outdoor", frames=24, size=(160, 120), seed=4)
     # start from a prior that is not the scene's light: CIE daylight on another camera's sensitivities
-    ambient, lit_prior, _ = outdoor_prior_surfaces(255.0, use_simulator=False)
+    ambient, lit_prior, _ = outdoor_prior_surfaces(255.0)
     model = SceneShadowModel(prior=(ambient, lit_prior), max_value=255.0)
     prior_only = SceneShadowModel(prior=(ambient, lit_prior), max_value=255.0)
     for f in scene.frames():

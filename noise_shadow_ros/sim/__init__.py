@@ -38,6 +38,7 @@ from noise_shadow_ros.sim.spectra import (
     make_illumination_pair,
     random_light_pair,
     metamer,
+    prior_surfaces,
     random_reflectances,
     render_surfaces,
 )
@@ -58,6 +59,7 @@ __all__ = [
     "exposure_for_level",
     "illumination_pair",
     "make_illumination_pair",
+    "prior_surfaces",
     "metamer",
     "random_reflectances",
     "render_surfaces",

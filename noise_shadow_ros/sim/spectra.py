@@ -549,3 +549,17 @@ def render_surfaces(reflectances, pair="indoor", camera="i400_ccd", *, exposure_
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(lit > 0, ambient / lit, np.nan)
     return SurfaceRGB(ambient, lit, ratio, amb_e, lit_e, t, camera.offset_dn(t))
+
+
+def prior_surfaces(pair="outdoor", camera="i400_ccd", max_value: float = 255.0,
+                   dataset: str = "ColorChecker N Ohta") -> tuple[np.ndarray, np.ndarray, str]:
+    """A starting prior for the scene shadow model rendered by the simulator: the ``dataset`` chart's surfaces
+    under ``pair``'s ambient light and under ambient + direct light (:func:`render_surfaces`), scaled so that
+    the brightest lit value is 0.8 of ``max_value``. Returns ``(ambient, lit, description)``; hand
+    ``(ambient, lit)`` to ``SceneShadowModel(prior=...)`` (the core never imports the simulator)."""
+    _, reflectances = colorchecker_reflectances(dataset)
+    rendered = render_surfaces(reflectances, pair=illumination_pair(pair), camera=camera)
+    ambient, lit = np.asarray(rendered.ambient, float), np.asarray(rendered.lit, float)
+    scale = 0.8 * float(max_value) / max(float(np.max(lit)), 1e-6)
+    name = pair if isinstance(pair, str) else getattr(pair, "name", "given")
+    return ambient * scale, lit * scale, f"noise_shadow_ros.sim illumination_pair({name!r})"

@@ -11,9 +11,10 @@ How
 1. **Prior.** By default a *neutral* one (:func:`neutral_prior_surfaces`): every colour darkens by the same
    factor ``r0`` (0.5) in every channel, ``P(0) = r0 P(1)`` -- no light is assumed that the scene has not shown;
    everything else is learned from the scene's own darkenings, and the neutral prior only fills bins that have
-   seen none (with ``prior_error``). ``prior="outdoor"`` is the former default: a sun/sky pair rendered on
-   reflectance spectra (the simulator's ``illumination_pair("outdoor")`` when it exists, else CIE daylight on the
-   ColorChecker with colour-science). Either way surfaces' ``P(0)``, ``P(1)`` give a 3x3 least-squares map
+   seen none (with ``prior_error``). ``prior="outdoor"`` is a sun/sky pair rendered on reflectance spectra
+   (CIE daylight on the ColorChecker with colour-science, :func:`outdoor_prior_surfaces`); any other starting
+   prior is *handed* to the model as rendered ``(ambient, lit)`` surfaces (the simulator's light pairs:
+   ``noise_shadow_ros.sim.prior_surfaces``; the core never imports the simulator). Either way surfaces' ``P(0)``, ``P(1)`` give a 3x3 least-squares map
    ``P(0) = M P(1)`` (a finite-dimensional reflectance model, as in :mod:`noise_shadow_ros.core.illuminant.model`),
    the prior ratio ``r0(lit)`` of any colour.
 2. **Candidates.** A pixel is a shadow candidate when it is darker than the shadow-free background in every
@@ -89,26 +90,15 @@ class LinearRatioPrior:
         return np.clip(ambient / np.maximum(lit_rgb, _EPS), 0.01, 1.0)
 
 
-def outdoor_prior_surfaces(max_value: float = 255.0, use_simulator: bool = True) -> tuple[np.ndarray, np.ndarray, str]:
-    """Ambient (sky) and lit (sun + sky) camera RGB of reflectance spectra: the physical prior.
+def outdoor_prior_surfaces(max_value: float = 255.0) -> tuple[np.ndarray, np.ndarray, str]:
+    """Ambient (sky) and lit (sun + sky) camera RGB of reflectance spectra: a physical outdoor prior.
 
-    Uses the simulator's outdoor pair (``noise_shadow_ros.sim.illumination_pair("outdoor")`` and
-    ``render_surfaces``) when they exist; else renders the ColorChecker (N Ohta) with colour-science through the
-    Nikon 5100 sensitivities under a CIE daylight sky at 12000 K (ambient) plus a 5700 K black-body sun, the sky
-    giving 30 % of the green signal in full light. Returns ``(ambient, lit, description)``.
+    Renders the ColorChecker (N Ohta) with colour-science through the Nikon 5100 sensitivities under a CIE
+    daylight sky at 12000 K (ambient) plus a 5700 K black-body sun, the sky giving 30 % of the green signal in
+    full light. Returns ``(ambient, lit, description)``. (Any other prior -- e.g. the simulator's light pairs,
+    ``noise_shadow_ros.sim.prior_surfaces`` -- is handed to :class:`SceneShadowModel` as ``(ambient, lit)``
+    arrays: the core never imports the simulator.)
     """
-    try:  # the project's simulator, if it has landed
-        if not use_simulator:
-            raise ImportError("simulator not wanted")
-        from noise_shadow_ros import sim  # noqa: F401
-
-        _, reflectances = sim.colorchecker_reflectances()
-        rendered = sim.render_surfaces(reflectances, pair=sim.illumination_pair("outdoor"))
-        ambient, lit = _ambient_lit(rendered)
-        scale = 0.8 * max_value / max(float(np.max(lit)), _EPS)
-        return ambient * scale, lit * scale, "noise_shadow_ros.sim illumination_pair('outdoor')"
-    except Exception:
-        pass
     import colour
 
     shape = colour.SpectralShape(400, 700, 10)
@@ -138,24 +128,6 @@ def neutral_prior_surfaces(max_value: float = 255.0, ratio: float = 0.5) -> tupl
     u = np.linspace(0.15, 0.9, 4) * max_value
     lit = np.stack(np.meshgrid(u, u, u, indexing="ij"), axis=-1).reshape(-1, 3)
     return ratio * lit, lit, f"neutral: every channel x {ratio:g}"
-
-
-def _accepts(fn, name: str) -> bool:
-    import inspect
-
-    try:
-        return name in inspect.signature(fn).parameters
-    except (TypeError, ValueError):
-        return False
-
-
-def _ambient_lit(rendered) -> tuple[np.ndarray, np.ndarray]:
-    if isinstance(rendered, dict):
-        return np.asarray(rendered["ambient"], float), np.asarray(rendered["lit"], float)
-    if hasattr(rendered, "ambient") and hasattr(rendered, "lit"):
-        return np.asarray(rendered.ambient, float), np.asarray(rendered.lit, float)
-    ambient, lit = rendered[:2]
-    return np.asarray(ambient, float), np.asarray(lit, float)
 
 
 class SceneShadowModel:
