@@ -45,7 +45,7 @@ except ImportError:  # pragma: no cover - numba is an install requirement; the n
     njit = None
 
 __all__ = ["AVAILABLE", "BACKENDS", "resolve_backend", "changed_outside", "changed_full", "small_blob_keep",
-           "shadow_likelihood_classify", "noise_limited_classify", "scatter_outputs", "warm_up"]
+           "shadow_likelihood_classify", "noise_limited_classify", "scatter_outputs", "blob_points", "warm_up"]
 
 AVAILABLE = njit is not None
 BACKENDS = ("numba", "numpy")
@@ -239,6 +239,105 @@ def small_blob_keep(index, width, max_area, connectivity):
     for i in range(m):
         keep[i] = size[parent[run_of[i]]] > max_area
     return keep
+
+
+@_jit
+def _find(parent, a):
+    while parent[a] != a:
+        parent[a] = parent[parent[a]]
+        a = parent[a]
+    return a
+
+
+@_jit
+def _components(mask, invert, eight, ry, rs, re, parent, row_start):
+    """Connected components of ``mask != 0`` (``invert``: of ``mask == 0``) by runs: each row's runs
+    ``[rs, re]`` (inclusive), runs of adjacent rows joined when they touch (``eight``: diagonally too) by
+    union-find. Returns the number of runs; ``parent`` leads each run to its component's root run."""
+    h, w = mask.shape
+    n = 0
+    for y in range(h):
+        row_start[y] = n
+        x = 0
+        while x < w:
+            if (mask[y, x] != 0) != invert:
+                start = x
+                while x < w and (mask[y, x] != 0) != invert:
+                    x += 1
+                ry[n] = y
+                rs[n] = start
+                re[n] = x - 1
+                parent[n] = n
+                n += 1
+            else:
+                x += 1
+    row_start[h] = n
+    ext = 1 if eight else 0
+    for y in range(1, h):
+        i, i_end = row_start[y - 1], row_start[y]
+        j, j_end = row_start[y], row_start[y + 1]
+        while i < i_end and j < j_end:
+            if rs[i] <= re[j] + ext and rs[j] <= re[i] + ext:
+                a, b = _find(parent, i), _find(parent, j)
+                if a != b:
+                    if a < b:
+                        parent[b] = a
+                    else:
+                        parent[a] = b
+            if re[i] < re[j]:
+                i += 1
+            else:
+                j += 1
+    return n
+
+
+@_jit
+def _blob_points(mask, min_area, ry, rs, re, parent, row_start, area, slot):
+    """The pixels ``(x, y)`` of every 8-connected component of ``mask`` with at least ``min_area`` px, grouped by
+    component (components in the order of their first pixel in raster order, pixels in raster order within
+    one): returns (points (P, 2) int32, offsets (m + 1,))."""
+    n = _components(mask, False, True, ry, rs, re, parent, row_start)
+    for k in range(n):
+        area[k] = 0
+    for k in range(n):
+        area[_find(parent, k)] += re[k] - rs[k] + 1
+    m = 0
+    total = 0
+    for k in range(n):
+        slot[k] = -1
+        if parent[k] == k and area[k] >= min_area:    # a root is its component's first run
+            slot[k] = m
+            m += 1
+            total += area[k]
+    offsets = np.zeros(m + 1, np.int64)
+    for k in range(n):
+        if parent[k] == k and slot[k] >= 0:
+            offsets[slot[k] + 1] = area[k]
+    for j in range(m):
+        offsets[j + 1] += offsets[j]
+    fill = offsets[:m].copy()
+    points = np.empty((total, 2), np.int32)
+    for k in range(n):
+        j = slot[_find(parent, k)]
+        if j < 0:
+            continue
+        for x in range(rs[k], re[k] + 1):
+            points[fill[j], 0] = x
+            points[fill[j], 1] = ry[k]
+            fill[j] += 1
+    return points, offsets
+
+
+def blob_points(mask, min_area):
+    """:func:`_blob_points` of a (H, W) mask: the pixels of its components of at least ``min_area`` px, as
+    ``cv2.connectedComponentsWithStats`` (8-connected) and a raster-order ``np.nonzero`` per component give them,
+    found from the rows' runs (no label image)."""
+    mask = np.ascontiguousarray(mask, np.uint8)
+    h, w = mask.shape
+    runs = h * ((w + 2) // 2)
+    ry, rs, re, parent = (np.empty(runs, np.int32) for _ in range(4))
+    return _blob_points(mask, int(min_area), ry, rs, re, parent, np.empty(h + 1, np.int64), np.empty(runs, np.int64),
+                        np.empty(runs, np.int64))
 
 
 # ------------------------------------------------------------------------------------------ shadow_likelihood
@@ -545,6 +644,7 @@ def warm_up() -> float | None:
             scatter_outputs(index, np.zeros(p, dtype=np.bool_), index[:0], image, np.zeros(p, np.uint8),
                             np.zeros(p, np.bool_), np.zeros(p, np.bool_), image.copy())
         small_blob_keep(index, 3, 1, 8)
+        blob_points(np.ones((3, 4), np.uint8), 2)
         _WARM["done"] = True
         _WARM["seconds"] = time.perf_counter() - t0
         return _WARM["seconds"]

@@ -66,12 +66,20 @@ def fill_enclosed_holes(mask: np.ndarray, max_area: int, small_area: int = 9) ->
     return mask | fill[labels]
 
 
-def hull_fill(change: np.ndarray, shadow: np.ndarray, min_area: int = 30) -> np.ndarray:
+def hull_fill(change: np.ndarray, shadow: np.ndarray, min_area: int = 30, backend: str = "numpy") -> np.ndarray:
     """Shadow pixels inside the convex hull of a change blob (of at least ``min_area`` px) become change: an
     object's own dark parts (windows, tyres, a dark body panel) lie within its outline, while the shadow it casts
-    falls on the scene beside it. Returns the new change mask."""
-    n, lab, st, _ = cv2.connectedComponentsWithStats(change.astype(np.uint8), connectivity=8)
+    falls on the scene beside it. Returns the new change mask. ``backend="numba"``: the blobs' pixels from the
+    rows' runs (:func:`~.kernels.blob_points`, no label image; the same points, so the same hulls)."""
     hulls = np.zeros(change.shape, np.uint8)
+    if backend == "numba":
+        from .kernels import blob_points
+
+        points, offsets = blob_points(change, min_area)
+        for j in range(offsets.size - 1):
+            cv2.fillConvexPoly(hulls, cv2.convexHull(points[offsets[j]:offsets[j + 1]]), 1)
+        return change | (shadow & hulls.astype(bool))
+    n, lab, st, _ = cv2.connectedComponentsWithStats(change.astype(np.uint8), connectivity=8)
     for k in np.flatnonzero(st[:, cv2.CC_STAT_AREA] >= min_area):  # per blob, not per pixel
         if k == 0:
             continue

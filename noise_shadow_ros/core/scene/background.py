@@ -7,7 +7,7 @@ per pixel:
 - unchanged (0): running average ``B <- (1 - rate) B + rate I`` — slow changes of light are absorbed;
 - shadow (50): the background keeps its value (it *is* the shadow-free value, the thesis's shadow-free image 4.3.1.3);
 - shadow and change pixels follow the global drift of the unchanged pixels (``follow_global``: the median
-  ratio frame / background there, per channel, at the same rate), so that a slow ramp of the light does not leave
+  ratio frame / background there, on a fixed sub-grid of about 20000 pixels, per channel, at the same rate), so that a slow ramp of the light does not leave
   them behind;
 - change (255) and unknown (170): otherwise kept, or absorbed at ``change_rate`` (0 by default) so that an object that stops
   for good can become background.
@@ -20,7 +20,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-__all__ = ["SelfUpdatingBackground", "channel_rows", "lit_gain", "median_rows"]
+__all__ = ["SelfUpdatingBackground", "channel_rows", "lit_gain", "median_rows", "sample_step", "DRIFT_SAMPLES"]
 
 LABEL_UNCHANGED, LABEL_SHADOW, LABEL_UNKNOWN, LABEL_CHANGE = 0, 50, 170, 255
 
@@ -76,6 +76,16 @@ def lit_gain(ratio: np.ndarray, width: float = 0.1, bin_width: float = 0.01) -> 
     if np.count_nonzero(near) < 50:
         return median_rows(ratio)
     return median_rows(np.compress(near, ratio, axis=1))
+
+
+#: The drift of the unchanged pixels is measured on a sub-grid of about this many pixels (:func:`sample_step`).
+DRIFT_SAMPLES = 20000
+
+
+def sample_step(shape, samples: int = DRIFT_SAMPLES) -> int:
+    """The stride of a fixed sub-grid ``[::step, ::step]`` of an image of ``shape`` with at most about
+    ``samples`` pixels (1 for images up to that size)."""
+    return max(1, int(np.ceil(np.sqrt(shape[0] * shape[1] / float(samples)))))
 
 
 class SelfUpdatingBackground:
@@ -166,20 +176,10 @@ class SelfUpdatingBackground:
             # the running average at unchanged pixels only (same arithmetic as indexing them, whole-image)
             step = rate * (excess - pixel_variance)
             np.add(pixel_variance, step, out=pixel_variance, where=unchanged[..., None])
-        if self.follow_global and frame.ndim == 3 and np.count_nonzero(unchanged) >= 50:
-            # the scene's global drift (light, exposure) seen at unchanged pixels is applied to the pixels that
-            # keep their value (shadow, change), so they do not fall behind a slow ramp
-            with np.errstate(divide="ignore", invalid="ignore"):
-                ratio = frame / np.maximum(self.background, 1e-3)
-                ratio = channel_rows(ratio, unchanged)  # the unchanged pixels' ratios
-                if ratio.shape[1] >= 600 and not np.isnan(ratio).any():
-                    drift = median_rows(ratio)                # what nanmedian computes when nothing is NaN
-                else:
-                    drift = np.nanmedian(ratio, axis=1)
-            if np.all(np.isfinite(drift)):
-                kept = ~unchanged
-                np.multiply(self.background, (1.0 + self.rate * (drift - 1.0)).astype(np.float32),
-                            out=self.background, where=kept[..., None])
+        factor = self._drift_factor(frame, unchanged) if self.follow_global and frame.ndim == 3 else None
+        if factor is not None:
+            kept = ~unchanged
+            np.multiply(self.background, factor, out=self.background, where=kept[..., None])
         weight = np.zeros(labels.shape, np.float32)
         weight[unchanged] = self.rate
         if self.change_rate > 0:
@@ -188,6 +188,28 @@ class SelfUpdatingBackground:
         self.background += w * (frame - self.background)
         self.updates += 1
         return self.background
+
+    def _drift_factor(self, frame: np.ndarray, unchanged: np.ndarray) -> np.ndarray | None:
+        """The scene's global drift (light, exposure) seen at unchanged pixels, applied to the pixels that keep
+        their value (shadow, change) so that they do not fall behind a slow ramp: the per-channel median ratio
+        ``frame / background`` over the unchanged pixels of a fixed sub-grid (:func:`sample_step`, at most
+        about :data:`DRIFT_SAMPLES` pixels: a global median needs no more), as the factor
+        ``1 + rate (drift - 1)`` (float32 (3,)); None when fewer than 50 grid pixels are unchanged or the
+        median is not finite."""
+        step = sample_step(unchanged.shape)
+        grid = unchanged[::step, ::step]
+        if np.count_nonzero(grid) < 50:
+            return None
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = frame[::step, ::step] / np.maximum(self.background[::step, ::step], 1e-3)
+            ratio = channel_rows(ratio, grid)  # the unchanged pixels' ratios
+            if ratio.shape[1] >= 600 and not np.isnan(ratio).any():
+                drift = median_rows(ratio)                # what nanmedian computes when nothing is NaN
+            else:
+                drift = np.nanmedian(ratio, axis=1)
+        if not np.all(np.isfinite(drift)):
+            return None
+        return (1.0 + self.rate * (drift - 1.0)).astype(np.float32)
 
     def _update_compiled(self, frame: np.ndarray, labels: np.ndarray, variance) -> bool:
         """:meth:`update` by :mod:`.kernels` (False, nothing done, where the reference code must run: a NaN
@@ -198,14 +220,7 @@ class SelfUpdatingBackground:
             return False
         frame = np.ascontiguousarray(frame, np.float32)
         labels = np.ascontiguousarray(labels, np.uint8)
-        factor = None
-        if self.follow_global:
-            drift, count = kernels.median_of_unchanged(frame, self.background, labels)
-            if count >= 50:
-                if drift is None or count < 600:
-                    return False
-                if np.all(np.isfinite(drift)):
-                    factor = (1.0 + self.rate * (drift - 1.0)).astype(np.float32)
+        factor = self._drift_factor(frame, labels == LABEL_UNCHANGED) if self.follow_global else None
         if variance is not None:
             pixel_variance, sigma, rate = variance
             if pixel_variance.dtype != np.float32 or not pixel_variance.flags.c_contiguous:

@@ -38,7 +38,7 @@ import time
 
 import numpy as np
 
-from noise_shadow_ros.core.detect.kernels import AVAILABLE, _jit, resolve_backend
+from noise_shadow_ros.core.detect.kernels import AVAILABLE, _components, _find, _jit, resolve_backend
 
 from .geometry import _QUARTER_TURNS
 
@@ -315,56 +315,6 @@ def divide_gain(linear, gain):
 
 # ------------------------------------------------------------------------------------------ size filter
 @_jit
-def _find(parent, a):
-    while parent[a] != a:
-        parent[a] = parent[parent[a]]
-        a = parent[a]
-    return a
-
-
-@_jit
-def _components(mask, invert, eight, ry, rs, re, parent, row_start):
-    """Connected components of ``mask != 0`` (``invert``: of ``mask == 0``) by runs: each row's runs
-    ``[rs, re]`` (inclusive), runs of adjacent rows joined when they touch (``eight``: diagonally too) by
-    union-find. Returns the number of runs; ``parent`` leads each run to its component's root run."""
-    h, w = mask.shape
-    n = 0
-    for y in range(h):
-        row_start[y] = n
-        x = 0
-        while x < w:
-            if (mask[y, x] != 0) != invert:
-                start = x
-                while x < w and (mask[y, x] != 0) != invert:
-                    x += 1
-                ry[n] = y
-                rs[n] = start
-                re[n] = x - 1
-                parent[n] = n
-                n += 1
-            else:
-                x += 1
-    row_start[h] = n
-    ext = 1 if eight else 0
-    for y in range(1, h):
-        i, i_end = row_start[y - 1], row_start[y]
-        j, j_end = row_start[y], row_start[y + 1]
-        while i < i_end and j < j_end:
-            if rs[i] <= re[j] + ext and rs[j] <= re[i] + ext:
-                a, b = _find(parent, i), _find(parent, j)
-                if a != b:
-                    if a < b:
-                        parent[b] = a
-                    else:
-                        parent[a] = b
-            if re[i] < re[j]:
-                i += 1
-            else:
-                j += 1
-    return n
-
-
-@_jit
 def _size_filter_kernel(mask, blob_area, hole_area, ry, rs, re, parent, row_start, area, border):
     h, w = mask.shape
     if blob_area > 0:
@@ -496,14 +446,21 @@ def shadow_side_split(candidates, change, axis):
     """:func:`~.geometry.shadow_side_split`, compiled: the same cast-shadow mask."""
     candidates = np.asarray(candidates, bool)
     change = np.asarray(change, bool) & ~candidates
+    result = np.zeros(candidates.shape, bool)
     if axis is None or not candidates.any():
-        return np.zeros(candidates.shape, bool)
+        return result
+    # only the box around candidates and change (and one pixel of background beyond, or the image border)
+    # holds walks that are not background: the same stops, the same distances
+    from .pipeline import bounding_box
+
+    box = bounding_box(candidates | change, margin=1)
     turns = _QUARTER_TURNS[axis]
-    c = np.ascontiguousarray(np.rot90(candidates, turns))
-    ch = np.ascontiguousarray(np.rot90(change, turns))
+    c = np.ascontiguousarray(np.rot90(candidates[box], turns))
+    ch = np.ascontiguousarray(np.rot90(change[box], turns))
     out = np.empty(c.shape, np.bool_)
     _side_split_down(c, ch, out)
-    return np.rot90(out, -turns)
+    result[box] = np.rot90(out, -turns)
+    return result
 
 
 # ------------------------------------------------------------------------------------------ warm-up

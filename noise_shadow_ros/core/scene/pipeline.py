@@ -83,6 +83,39 @@ def size_filter(change: np.ndarray, blob_area: int = 9, hole_area: int = 9, encl
     return fill_enclosed_holes(mask, hole_area)
 
 
+def bounding_box(mask: np.ndarray, margin: int = 0) -> tuple[slice, slice] | None:
+    """The rows and columns ``(slice, slice)`` of the smallest box holding every true pixel of ``mask``, widened
+    by ``margin`` px on each side (clipped to the image); None when ``mask`` is empty."""
+    rows = np.flatnonzero(mask.any(axis=1))
+    if rows.size == 0:
+        return None
+    cols = np.flatnonzero(mask[rows[0]:rows[-1] + 1].any(axis=0))
+    h, w = mask.shape
+    return (slice(max(0, int(rows[0]) - margin), min(h, int(rows[-1]) + 1 + margin)),
+            slice(max(0, int(cols[0]) - margin), min(w, int(cols[-1]) + 1 + margin)))
+
+
+def _attached_in_box(change, shadow, image, reference, image_sigma, details, mode, radius, share):
+    """:func:`~.attached.attached_shadow_step` on the box around the swept pixels (shadow-like pixels made
+    change), widened by the evidence window's half-width plus one: every swept pixel's window lies inside it
+    (or meets the image border where the full frame's does), so the decisions are the full frame's, at the
+    cost of the box (a few per cent of the frame) instead of the frame."""
+    box = bounding_box(shadow & change, margin=int(radius) + 1)
+    if box is None:   # nothing swept: the step changes nothing (and learns nothing)
+        return change
+    sub_details = {} if details is not None else None
+    sub = attached_shadow_step(change[box], shadow[box], image[box], reference[box], image_sigma[box] ** 2,
+                               details=sub_details, mode=mode, radius=radius, share=share)
+    change = change.copy()
+    change[box] = sub
+    if details is not None:
+        for name, value in sub_details.items():
+            full = np.zeros(change.shape, value.dtype)
+            full[box] = value
+            details[name] = full
+    return change
+
+
 def gradient(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(dI/dx, dI/dy)`` per channel (DN per px), five-point central differences (exact to 4th order, so a
     blurred edge's slope is not underestimated as a 3-point difference would)."""
@@ -260,9 +293,9 @@ def classify_scene(
                 # pixels below the umbra still delimit the object's outline (its own darkest parts and the
                 # contact shadow both lie at its edge); inside that hull, any shadow-like pixel is the object's
                 outline = size_filter(change | occluded_map, enclosed_fraction=enclosed_fraction, backend=backend)
-                change = change | (hull_fill(outline, shadow, hull_min_area) & shadow)
+                change = change | (hull_fill(outline, shadow, hull_min_area, backend=backend) & shadow)
             else:
-                change = hull_fill(change, shadow, hull_min_area)
+                change = hull_fill(change, shadow, hull_min_area, backend=backend)
             if shadow_axis is not None:
                 # the hull swept in shadow-like pixels; those nearer the background beyond the object (along
                 # the learned shadow direction) than the object's sure change behind them are its cast shadow
@@ -271,9 +304,9 @@ def classify_scene(
                 if details is not None:
                     details["cast"] = cast
             if attached:
-                change = attached_shadow_step(change, shadow, image, reference, image_sigma**2, details=details,
-                                              mode=attached if isinstance(attached, str) else "object",
-                                              radius=attached_radius, share=attached_share)
+                change = _attached_in_box(change, shadow, image, reference, image_sigma, details,
+                                          attached if isinstance(attached, str) else "object", attached_radius,
+                                          attached_share)
         shadow &= ~change
     labels[shadow] = LABEL_SHADOW
     labels[change] = LABEL_CHANGE

@@ -267,7 +267,8 @@ class SceneShadowModel:
     # -- learning ----------------------------------------------------------------------------------------------
     def candidates(self, image: np.ndarray, background: np.ndarray, noise=None, mask: np.ndarray | None = None,
                    sigmas: tuple | None = None):
-        """Boolean mask of shadow candidates (step 2), and the log ratios ``log(I/B)`` (H, W, 3).
+        """Boolean mask of shadow candidates (step 2), and the log ratios ``log(I/B)`` (H, W, 3; with a ``mask``, at
+        its pixels only, 0 elsewhere).
 
         ``sigmas``: ``(background, image)`` noise sigmas (H, W, 3), ``noise.sigma_temporal`` per channel, if the
         caller already has them (either may be None: computed here)."""
@@ -275,13 +276,25 @@ class SceneShadowModel:
         background = np.asarray(background, dtype=np.float32)
         if image.shape != background.shape or image.ndim != 3 or image.shape[2] != 3:
             raise ValueError(f"image {image.shape} and background {background.shape} must both be (H, W, 3)")
-        log_ratio = np.log(np.maximum(image, 1e-3) / np.maximum(background, 1e-3))
-        inside = (background > 1.0) & (background < self.max_value * 0.98)
-        ok = inside[..., 0] & inside[..., 1] & inside[..., 2]
-        green = log_ratio[..., 1]
-        ok &= (green >= np.log(self.darkest)) & (green <= np.log(self.lightest))
         if mask is not None:
-            ok &= np.asarray(mask, dtype=bool)
+            # the tests are elementwise: made at the mask's pixels only (the log ratio is left 0 elsewhere)
+            ok = np.array(mask, dtype=bool)
+            at = np.flatnonzero(ok.ravel())
+            log_ratio = np.zeros(image.shape, np.float32)
+            b_at = background.reshape(-1, 3)[at]
+            lr_at = np.log(np.maximum(image.reshape(-1, 3)[at], 1e-3) / np.maximum(b_at, 1e-3))
+            log_ratio.reshape(-1, 3)[at] = lr_at
+            inside = (b_at > 1.0) & (b_at < self.max_value * 0.98)
+            green = lr_at[:, 1]
+            good = (inside[:, 0] & inside[:, 1] & inside[:, 2] & (green >= np.log(self.darkest))
+                    & (green <= np.log(self.lightest)))
+            ok.ravel()[at[~good]] = False
+        else:
+            log_ratio = np.log(np.maximum(image, 1e-3) / np.maximum(background, 1e-3))
+            inside = (background > 1.0) & (background < self.max_value * 0.98)
+            ok = inside[..., 0] & inside[..., 1] & inside[..., 2]
+            green = log_ratio[..., 1]
+            ok &= (green >= np.log(self.darkest)) & (green <= np.log(self.lightest))
         if noise is not None:
             # darker than the background by the noise margin, tested at the pixels the others leave only
             # (elementwise: the same as on the whole image); sigmas the caller has are not computed again
