@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from noise_shadow_ros.core.scene import kernels
-from noise_shadow_ros.core.scene.background import channel_rows, median_rows
 from noise_shadow_ros.core.scene.geometry import shadow_side_split
 from noise_shadow_ros.core.scene.pipeline import LABEL_CHANGE, LABEL_SHADOW, VideoPipeline
 
@@ -58,24 +57,80 @@ def test_numba_and_numpy_pipelines_agree_bit_for_bit_over_a_few_hundred_frames()
     assert pipes["numpy"].shadow_direction.axis is not None
 
 
-def test_the_exact_median_of_the_unchanged_ratios():
-    rng = np.random.default_rng(0)
-    for odd in (0, 1):
-        frame = rng.uniform(0, 255, (37, 50 + odd, 3)).astype(np.float32)
-        background = rng.uniform(0, 255, frame.shape).astype(np.float32)
-        background[0, :5] = 0.0                        # the 1e-3 floor
-        frame[1, :7] = background[1, :7]               # ties at ratio 1
-        labels = np.where(rng.random(frame.shape[:2]) < 0.3, 255, 0).astype(np.uint8)
-        if np.count_nonzero(labels == 0) % 2 != odd:     # an even and an odd number of unchanged pixels
-            labels[5, 5] = 255 - labels[5, 5]
-        median, count = kernels.median_of_unchanged(frame, background, labels)
-        ratio = frame / np.maximum(background, 1e-3)
-        rows = channel_rows(ratio, labels == 0)
-        assert count == rows.shape[1]
-        np.testing.assert_array_equal(median, median_rows(rows))
-    frame[2, 3, 1] = np.nan
-    labels[2, 3] = 0
-    assert kernels.median_of_unchanged(frame, background, labels)[0] is None   # the reference's nanmedian
+@pytest.mark.parametrize("shape", [(1, 1), (2, 3), (5, 4), (37, 51)])
+def test_the_fused_change_pass_is_the_reference_change_test(shape):
+    """The compiled passes (the comparison's noise from the reference: the noise table and the shake term from
+    its gradient at the neighbours, borders reflected, whole or a band of rows; then 8-bit codes through a
+    per-frame table and the test) give the reference's noise, D^2 and decisions, and the table's linear image."""
+    from noise_shadow_ros.core.scene.pipeline import _noise_sigma, gradient_squared
+    from noise_shadow_ros.core.scene.transfer import TabulatedNoise
+
+    class Noise:
+        def sigma_temporal(self, c, v):
+            return np.sqrt(0.5 + (0.05 + 0.01 * c) * np.asarray(v, float))
+
+    noise = TabulatedNoise(Noise(), 255.0)
+    rng = np.random.default_rng(shape[0])
+    codes = rng.integers(0, 256, shape + (3,), dtype=np.uint8)
+    lut = np.stack([np.linspace(0, 255, 256) ** 1.1 / 255 ** 0.1 / g for g in (1.0, 1.1, 0.9)]).astype(np.float32)
+    reference = rng.uniform(0, 255, shape + (3,)).astype(np.float32)
+    extra = rng.uniform(0, 5, shape + (3,)).astype(np.float32)
+    image = np.stack([lut[c].take(codes[..., c]) for c in range(3)], axis=-1)
+    from noise_shadow_ros.core.scene.pipeline import comparison_base
+
+    for jitter in (0.0, 0.4):
+        base = comparison_base(reference, noise, 16.0, jitter)
+        compiled = comparison_base(reference, noise, 16.0, jitter, backend="numba")
+        np.testing.assert_array_equal(compiled, base)
+        var = _noise_sigma(noise, reference) ** 2 * (1.0 + 1.0 / 16.0)
+        if jitter > 0:
+            var = var + jitter**2 * gradient_squared(reference)
+        np.testing.assert_array_equal(base, var)
+        band = comparison_base(reference, noise, 16.0, jitter, rows=slice(1, 3), out=np.zeros_like(base),
+                               backend="numba")
+        np.testing.assert_array_equal(band[1:3], base[1:3])
+        assert not band[3:].any() and not band[:1].any()
+        for variance in (None, extra):
+            v = base if variance is None else base + variance
+            q = (image - reference) ** 2 / np.maximum(v, 1e-6)
+            d2 = q[..., 0] + q[..., 1] + q[..., 2]
+            got, changed, linear = kernels.change_statistic(None, reference, base, variance, 7.8, codes, lut)
+            np.testing.assert_array_equal(linear, image)
+            np.testing.assert_array_equal(got, d2)
+            np.testing.assert_array_equal(changed, d2 > 7.8)
+            got, changed, same = kernels.change_statistic(image, reference, base, variance, 7.8)
+            np.testing.assert_array_equal(got, d2)
+
+
+def test_the_gradient_is_the_five_point_derivative_with_reflected_borders():
+    import cv2
+
+    from noise_shadow_ros.core.scene.pipeline import gradient
+
+    rng = np.random.default_rng(2)
+    image = rng.uniform(0, 255, (9, 11, 3)).astype(np.float32)
+    gx, gy = gradient(image)
+    k = np.array([[-1.0, 8.0, 0.0, -8.0, 1.0]], np.float32) / 12.0      # -d/dx, as correlation
+    np.testing.assert_allclose(gx, -cv2.filter2D(image, cv2.CV_32F, k, borderType=cv2.BORDER_REFLECT), atol=1e-3)
+    np.testing.assert_allclose(gy, -cv2.filter2D(image, cv2.CV_32F, k.T, borderType=cv2.BORDER_REFLECT), atol=1e-3)
+    ramp = np.tile(np.arange(11, dtype=np.float32) * 3.0, (9, 1))[..., None]
+    assert np.allclose(gradient(ramp)[0][:, 2:-2], 3.0) and np.allclose(gradient(ramp)[1], 0.0)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_hull_fill_compiled_is_the_reference(seed):
+    import cv2
+
+    from noise_shadow_ros.core.detect.steps import hull_fill
+
+    rng = np.random.default_rng(seed)
+    shape = (int(rng.integers(5, 90)), int(rng.integers(5, 90)))
+    change = cv2.dilate((rng.random(shape) < rng.uniform(0.005, 0.1)).astype(np.uint8),
+                        np.ones((3, 3), np.uint8)).astype(bool)
+    shadow = rng.random(shape) < 0.5
+    for area in (1, 5, 30):
+        np.testing.assert_array_equal(hull_fill(change, shadow, area, backend="numba"),
+                                      hull_fill(change, shadow, area), err_msg=f"min_area {area}")
 
 
 @pytest.mark.parametrize("axis", [(1, 0), (-1, 0), (0, 1), (0, -1)])

@@ -11,16 +11,17 @@ gain the memory traffic: the reference makes a full-frame temporary per operatio
 once.
 
 * :func:`noise_sigmas` -- both noise look-ups of :class:`~.transfer.TabulatedNoise` (reference and frame) in
-  one pass;
-* :func:`change_statistic` -- the change test of :func:`~.pipeline.classify_scene` (figure 5.11c): the noise
-  of the comparison (``1 + 1/N``, the background's own variance, the shake term), ``D^2`` and the test;
-* :func:`background_update` -- :meth:`~.background.SelfUpdatingBackground.update`: the drift of the unchanged
-  pixels (their per-channel median ratio, found exactly by a two-level radix selection on the float32 bit
-  patterns instead of a partition: one pass over the frame, one over those pixels' bit patterns), then the
-  drift applied to the kept pixels and the running average in one pass, with the per-pixel variance of the
-  background (leaves in wind) updated in it;
-* :func:`gain_samples`, :func:`divide_gain` -- :meth:`~.pipeline.VideoPipeline.compensate_gain`'s
-  well-exposed pixels and their ratios on the sub-grid in one pass, and the division by the gain;
+  one pass (for the crops that need them);
+* :func:`base_variance` -- the change test's noise from the reference (:func:`~.pipeline.comparison_base`:
+  its temporal noise from the noise table times ``1 + 1/N``, the shake term from its gradient at the pixel's
+  neighbours) for a band of rows (the pipeline refreshes one band per frame);
+* :func:`change_statistic` -- the change test of :func:`~.pipeline.classify_scene` (figure 5.11c) in one pass:
+  the frame linearised and gain-compensated from its 8-bit codes by a per-frame table
+  (:meth:`~.pipeline.VideoPipeline.process`), the comparison's noise (that base plus the background's own
+  variance), ``D^2`` and the test: no full-frame noise, gradient or linear temporaries, no gathers;
+* :func:`background_update` -- :meth:`~.background.SelfUpdatingBackground.update`'s blend: the drift applied to
+  the kept pixels and the running average in one pass, with the per-pixel variance of the background (leaves
+  in wind) updated in it, the noise at the background read from the table;
 * :func:`size_filter` -- :func:`~.pipeline.size_filter` (thesis 5.7 and the enclosed-hole fill): components
   from the rows' runs by union-find, areas and border contact per component, no label image;
 * :func:`offset_sums` -- :func:`~.geometry.shadow_offsets`' per-region counts and row/column sums (the
@@ -42,31 +43,49 @@ from noise_shadow_ros.core.detect.kernels import AVAILABLE, _components, _find, 
 
 from .geometry import _QUARTER_TURNS
 
-__all__ = ["AVAILABLE", "resolve_backend", "noise_sigmas", "change_statistic", "background_update",
-           "shadow_side_split", "median_of_unchanged", "gain_samples", "divide_gain", "size_filter", "offset_sums",
-           "warm_up"]
+try:
+    from numba import njit as _njit
+except ImportError:  # pragma: no cover
+    _njit = None
+
+
+def _inline(function):
+    """A helper compiled into its callers (numba IR inlining): called per pixel and channel, an out-of-line
+    call (the table passed as an array struct) costs more than the look-up itself."""
+    if _njit is None:  # pragma: no cover
+        return function
+    return _njit(inline="always", nogil=True, error_model="numpy")(function)
+
+__all__ = ["AVAILABLE", "resolve_backend", "noise_sigmas", "base_variance", "change_statistic", "background_update",
+           "shadow_side_split", "size_filter", "offset_sums", "warm_up"]
 
 LABEL_UNCHANGED, LABEL_SHADOW, LABEL_UNKNOWN, LABEL_CHANGE = 0, 50, 170, 255
 
 
 # ------------------------------------------------------------------------------------------ change test
+@_inline
+def _sigma_at(table, scale, value, c):
+    """:meth:`~.transfer.TabulatedNoise.sigma_temporal` of one value: index = value * scale + 0.5, clipped to
+    the table, truncated."""
+    k = value * scale
+    k += np.float32(0.5)
+    top = np.float32(table.shape[1] - 1)
+    if k < np.float32(0.0):      # branches, not min/max (whose NaN handling costs 3x here)
+        k = np.float32(0.0)
+    if k > top:
+        k = top
+    return table[c, int(k)]
+
+
 @_jit
 def _sigma_kernel(table, scale, first, second, out_first, out_second):
-    """:meth:`~.transfer.TabulatedNoise.sigma_temporal` of every channel of two images: index = value * scale
-    + 0.5, clipped to the table, truncated."""
+    """:func:`_sigma_at` of every channel of two images."""
     h, w = first.shape[0], first.shape[1]
-    top = np.float32(table.shape[1] - 1)
-    half = np.float32(0.5)
-    zero = np.float32(0.0)
     for y in range(h):
         for x in range(w):
             for c in range(3):
-                k = first[y, x, c] * scale
-                k += half
-                out_first[y, x, c] = table[c, np.int32(min(max(k, zero), top))]
-                k = second[y, x, c] * scale
-                k += half
-                out_second[y, x, c] = table[c, np.int32(min(max(k, zero), top))]
+                out_first[y, x, c] = _sigma_at(table, scale, first[y, x, c], c)
+                out_second[y, x, c] = _sigma_at(table, scale, second[y, x, c], c)
 
 
 def noise_sigmas(noise, reference, image):
@@ -79,147 +98,117 @@ def noise_sigmas(noise, reference, image):
     return sigma_ref, sigma_img
 
 
+@_inline
+def _reflect(i, n):
+    """OpenCV's BORDER_REFLECT (numpy's ``symmetric`` pad): -1 -> 0, -2 -> 1, n -> n - 1, n + 1 -> n - 2."""
+    if i < 0:
+        i = -i - 1
+    elif i >= n:
+        i = 2 * n - i - 1
+    if i < 0:
+        i = 0
+    if i > n - 1:
+        i = n - 1
+    return i
+
+
 @_jit
-def _change_kernel(image, reference, sigma_ref, ref_factor, extra, has_extra, jitter2, gx, gy, has_jitter, eps,
-                   bound, d2_out, changed):
-    h, w = image.shape[0], image.shape[1]
+def _base_variance_kernel(reference, table, scale, ref_factor, jitter2, has_jitter, c1, c2, r0, r1, out):
+    """Rows ``r0:r1`` of the change test's noise from the reference (:func:`~.pipeline.comparison_base`): its
+    temporal noise from the table times ``1 + 1/N``, plus the shake term ``jitter^2 |grad B|^2`` from its
+    gradient (:func:`~.pipeline.gradient`) at the pixel's neighbours, the border reflected."""
+    h, w = reference.shape[0], reference.shape[1]
+    zero = np.float32(0.0)
+    half = np.float32(0.5)
+    top = np.float32(table.shape[1] - 1)
+    for y in range(r0, r1):
+        y1, y_1, y2, y_2 = _reflect(y + 1, h), _reflect(y - 1, h), _reflect(y + 2, h), _reflect(y - 2, h)
+        for x in range(w):
+            x1, x_1, x2, x_2 = _reflect(x + 1, w), _reflect(x - 1, w), _reflect(x + 2, w), _reflect(x - 2, w)
+            for c in range(3):
+                k = reference[y, x, c] * scale   # _sigma_at, written out (a cached caller does not inline it)
+                k += half
+                if k < zero:
+                    k = zero
+                if k > top:
+                    k = top
+                sb = table[c, int(k)]
+                var = (sb * sb) * ref_factor
+                if has_jitter:
+                    gx = ((reference[y, x1, c] - reference[y, x_1, c]) * c1
+                          - (reference[y, x2, c] - reference[y, x_2, c]) * c2)
+                    gy = ((reference[y1, x, c] - reference[y_1, x, c]) * c1
+                          - (reference[y2, x, c] - reference[y_2, x, c]) * c2)
+                    var = var + jitter2 * (gx * gx + gy * gy)
+                out[y, x, c] = var
+
+
+def base_variance(reference, noise, reference_frames, jitter2, rows, out):
+    """:func:`_base_variance_kernel` into ``out`` (H, W, 3) float32 at the rows ``rows`` (a slice)."""
+    c1, c2 = _GRADIENT
+    r0, r1, _ = rows.indices(reference.shape[0])
+    _base_variance_kernel(np.ascontiguousarray(reference, np.float32), noise.table, np.float32(noise._scale),
+                          np.float32(1.0 + 1.0 / float(reference_frames)), np.float32(jitter2), jitter2 > 0, c1, c2,
+                          r0, r1, out)
+
+
+@_jit
+def _change_kernel(encoded, lut, use_lut, image, reference, base, extra, has_extra, eps, bound, linear_out,
+                   changed, d2_out, keep_d2):
+    """The change test of every pixel in one pass: the frame's linear value (``use_lut``: ``lut[c, code]`` of
+    the encoded frame, written to ``linear_out``; else ``image``), its difference from the reference, the noise
+    of the comparison (``base`` plus the background's own variance ``extra``), ``D^2`` and the test."""
+    h, w = reference.shape[0], reference.shape[1]
     zero = np.float32(0.0)
     for y in range(h):
         for x in range(w):
             d2 = zero
             for c in range(3):
-                sb = sigma_ref[y, x, c]
-                var = (sb * sb) * ref_factor
+                if use_lut:
+                    i = lut[c, encoded[y, x, c]]
+                    linear_out[y, x, c] = i
+                else:
+                    i = image[y, x, c]
+                var = base[y, x, c]
                 if has_extra:
                     var = var + extra[y, x, c]
-                if has_jitter:   # jitter^2 |grad B|^2
-                    g = gx[y, x, c] * gx[y, x, c] + gy[y, x, c] * gy[y, x, c]
-                    var = var + jitter2 * g
-                diff = image[y, x, c] - reference[y, x, c]
-                q = diff * diff / max(var, eps)
-                if c == 0:
-                    d2 = q
-                else:
-                    d2 = d2 + q
-            d2_out[y, x] = d2
+                diff = i - reference[y, x, c]
+                if var < eps:
+                    var = eps
+                d2 = d2 + diff * diff / var     # 0 + q0 = q0 exactly: the reference's q0 + q1 + q2
+            if keep_d2:
+                d2_out[y, x] = d2
             changed[y, x] = d2 > bound
 
 
-def change_statistic(image, reference, sigma_ref, reference_frames, reference_variance, jitter, bound):
-    """``(d2, changed)`` of :func:`~.pipeline.classify_scene`'s change test in one pass (float32 (H, W, 3)
-    ``image``, ``reference`` and its noise ``sigma_ref``); ``reference_variance`` the background's own variance
-    or None; ``jitter`` ``(jitter_px^2, dB/dx, dB/dy)`` (:func:`~.pipeline.gradient` of the reference) for the
-    shake term ``jitter^2 |grad B|^2``, or None; ``bound`` the chi-square(3) point."""
-    h, w = image.shape[:2]
-    d2 = np.empty((h, w), np.float32)
+def change_statistic(image, reference, base, reference_variance, bound, encoded=None, lut=None, keep_d2=True):
+    """``(d2, changed, linear)`` of :func:`~.pipeline.classify_scene`'s change test in one pass: float32 (H, W, 3)
+    ``image`` (or, with ``encoded`` uint8 and ``lut`` (3, codes) float32, the image ``lut[c, encoded]``, returned
+    as ``linear``), the ``reference``, ``base`` the comparison's noise from the reference
+    (:func:`~.pipeline.comparison_base`), ``reference_variance`` the background's own variance or None;
+    ``bound`` the chi-square(3) point. ``d2`` is None unless ``keep_d2``."""
+    h, w = reference.shape[:2]
     changed = np.empty((h, w), np.bool_)
+    d2 = np.empty((h, w) if keep_d2 else (1, 1), np.float32)
     empty = np.zeros((1, 1, 3), np.float32)
     extra = empty if reference_variance is None else np.ascontiguousarray(reference_variance, np.float32)
-    jitter2, gx, gy = (0.0, empty, empty) if jitter is None else jitter
-    _change_kernel(np.ascontiguousarray(image, np.float32), np.ascontiguousarray(reference, np.float32),
-                   np.ascontiguousarray(sigma_ref, np.float32), np.float32(1.0 + 1.0 / float(reference_frames)),
-                   extra, reference_variance is not None, np.float32(jitter2), np.ascontiguousarray(gx, np.float32),
-                   np.ascontiguousarray(gy, np.float32), jitter is not None, np.float32(1e-6), np.float32(bound),
-                   d2, changed)
-    return d2, changed
+    use_lut = encoded is not None
+    linear = np.empty((h, w, 3), np.float32) if use_lut else empty
+    _change_kernel(encoded if use_lut else np.zeros((1, 1, 3), np.uint8),
+                   np.ascontiguousarray(lut, np.float32) if use_lut else np.zeros((3, 256), np.float32), use_lut,
+                   empty if use_lut else np.ascontiguousarray(image, np.float32),
+                   np.ascontiguousarray(reference, np.float32), np.ascontiguousarray(base, np.float32), extra,
+                   reference_variance is not None, np.float32(1e-6), np.float32(bound), linear, changed, d2, keep_d2)
+    return (d2 if keep_d2 else None), changed, (linear if use_lut else image)
+
+
+#: The five-point derivative's weights (8/12, 1/12) as float32 (:func:`~.pipeline.gradient`).
+_GRADIENT = (np.float32(8.0 / 12.0), np.float32(1.0 / 12.0))
 
 
 # ------------------------------------------------------------------------------------------ background
 @_jit
-def _ratio_histogram(frame, background, labels, eps, shift, hist, bits_out):
-    """Pass 1: the float32 ratio ``frame / max(background, eps)`` at the unchanged pixels, its bit pattern
-    kept in ``bits_out`` (3, K) (non-negative floats order as their bit patterns) and the histogram of its
-    top bits per channel; returns (K, any NaN or negative)."""
-    h, w = labels.shape
-    value = np.empty(1, np.float32)
-    bits = value.view(np.uint32)
-    k = 0
-    bad = False
-    for y in range(h):
-        for x in range(w):
-            if labels[y, x] != 0:
-                continue
-            for c in range(3):
-                value[0] = frame[y, x, c] / max(background[y, x, c], eps)
-                if not value[0] >= 0:       # NaN or negative: not a bit-ordered value
-                    bad = True
-                b = bits[0]
-                bits_out[c, k] = b
-                hist[c, b >> shift] += 1
-            k += 1
-    return k, bad
-
-
-@_jit
-def _rank_bucket(hist, rank):
-    """The bucket holding the ``rank``-th smallest value (0-based) and the number of values before it."""
-    below = 0
-    for b in range(hist.shape[0]):
-        if below + hist[b] > rank:
-            return b, below
-        below += hist[b]
-    return hist.shape[0] - 1, below
-
-
-@_jit
-def _select_one(bits_in, count, hist, rank, low):
-    """The ``rank``-th smallest of ``bits_in[:count]`` (uint32 patterns): the top 16 bits from ``hist``, then
-    bits 8-15 and bits 0-7 each from a 256-bin histogram (in L1) of the values that share the bits found so far."""
-    bucket, below = _rank_bucket(hist, rank)
-    prefix = np.uint32(bucket)
-    for level in range(2):            # bits 8-15, then bits 0-7
-        shift = np.uint32(8 - 8 * level)
-        known = np.uint32(16 + 8 * level)  # the top bits already found
-        for i in range(256):
-            low[i] = 0
-        for i in range(count):
-            b = bits_in[i]
-            if (b >> (np.uint32(32) - known)) == prefix:
-                low[(b >> shift) & np.uint32(255)] += 1
-        k, before = _rank_bucket(low, rank - below)
-        below += before
-        prefix = (prefix << np.uint32(8)) | np.uint32(k)
-    return prefix
-
-
-@_jit
-def _select(bits_in, count, first, second, hist, low):
-    """The ``first``-th and ``second``-th smallest of ``bits_in[:count]`` (``first <= second``)."""
-    a = _select_one(bits_in, count, hist, first, low)
-    if second == first:
-        return a, a
-    return a, _select_one(bits_in, count, hist, second, low)
-
-
-_SHIFT = 16   # two levels of 65536 buckets: the top and the low 16 bits of the float32 bit pattern
-
-
-def median_of_unchanged(frame, background, labels):
-    """Per channel, the median of ``frame / max(background, 1e-3)`` at ``labels == 0`` (float32 (3,)), exactly
-    :func:`~.background.median_rows` of :func:`~.background.channel_rows` of that ratio (an order statistic is
-    one value however it is found: here the rank's top 16 bits from one histogram of the frame, then its next 8
-    and last 8 bits from small histograms of the values sharing the bits found); and the number of unchanged
-    pixels. The median is None when a ratio is NaN
-    (the caller then uses the reference code, which takes ``nanmedian``)."""
-    eps = np.float32(1e-3)
-    size = 1 << _SHIFT
-    hist = np.zeros((3, size), np.int64)
-    bits = np.empty((3, labels.size), np.uint32)
-    count, bad = _ratio_histogram(frame, background, labels, eps, _SHIFT, hist, bits)
-    if bad or count == 0:
-        return None, int(count)
-    half = count // 2
-    first = half - 1 if count % 2 == 0 else half   # the lower and upper middle (the same rank when odd)
-    low = np.empty(256, np.int64)
-    middle = np.array([_select(bits[c], count, first, half, hist[c], low) for c in range(3)],
-                      np.uint32).view(np.float32)
-    if count % 2:
-        return middle[:, 1].copy(), int(count)
-    return np.add(middle[:, 0], middle[:, 1]) / np.float32(2), int(count)   # median_rows' mean of the two
-
-
-@_jit
-def _blend_kernel(frame, background, labels, factor, apply_drift, rate, change_rate, sigma_ref, pixel_variance,
+def _blend_kernel(frame, background, labels, factor, apply_drift, rate, change_rate, table, scale, pixel_variance,
                   has_variance, variance_rate):
     """Pass 2 of :meth:`~.background.SelfUpdatingBackground.update` (and the pipeline's per-pixel variance
     update, which reads each pixel's background before it is updated): drift at the kept pixels, then the
@@ -233,7 +222,7 @@ def _blend_kernel(frame, background, labels, factor, apply_drift, rate, change_r
             if has_variance and still:
                 for c in range(3):
                     d = frame[y, x, c] - background[y, x, c]
-                    s = sigma_ref[y, x, c]
+                    s = _sigma_at(table, scale, background[y, x, c], c)
                     excess = max(d * d - s * s, zero)
                     v = pixel_variance[y, x, c]
                     pixel_variance[y, x, c] = v + variance_rate * (excess - v)
@@ -251,66 +240,18 @@ def _blend_kernel(frame, background, labels, factor, apply_drift, rate, change_r
 
 
 def background_update(frame, background, labels, factor, rate, change_rate, pixel_variance=None,
-                      sigma_ref=None, variance_rate=0.0):
+                      noise=None, variance_rate=0.0):
     """The blend pass (in place on ``background`` and ``pixel_variance``); ``factor`` (3,) float32 the drift
-    factor ``1 + rate (drift - 1)`` or None (no drift applied)."""
+    factor ``1 + rate (drift - 1)`` or None (no drift applied); ``noise`` the
+    :class:`~.transfer.TabulatedNoise` whose sigma at the background (before the update) the variance update
+    subtracts."""
     has_variance = pixel_variance is not None
     empty = np.zeros((1, 1, 3), np.float32)
+    table = noise.table if has_variance else np.ones((3, 2), np.float32)
     _blend_kernel(frame, background, labels, empty[0, 0] if factor is None else factor, factor is not None,
-                  np.float32(rate), np.float32(change_rate), sigma_ref if has_variance else empty,
+                  np.float32(rate), np.float32(change_rate), table,
+                  np.float32(noise._scale if has_variance else 1.0),
                   pixel_variance if has_variance else empty, has_variance, np.float32(variance_rate))
-
-
-# ------------------------------------------------------------------------------------------ gain
-@_jit
-def _gain_kernel(linear, reference, low, high, step, out):
-    """The well-exposed pixels (every channel of the reference in ``(low, high)``): their number over the
-    frame, and ``linear / reference`` at those of the ``step`` sub-grid, row-major, into ``out`` (3, K)."""
-    h, w = reference.shape[0], reference.shape[1]
-    count = 0
-    k = 0
-    for y in range(h):
-        on_grid_row = y % step == 0
-        for x in range(w):
-            ok = True
-            for c in range(3):
-                b = reference[y, x, c]
-                if not (b > low and b < high):
-                    ok = False
-            if ok:
-                count += 1
-                if on_grid_row and x % step == 0:
-                    for c in range(3):
-                        out[c, k] = linear[y, x, c] / reference[y, x, c]
-                    k += 1
-    return count, k
-
-
-def gain_samples(linear, reference, low, high, step):
-    """``(count, ratio)`` of :meth:`~.pipeline.VideoPipeline.compensate_gain`: the number of well-exposed
-    pixels and their ratios ``I / B`` on the ``step`` sub-grid as (3, K) rows (:func:`~.background.channel_rows`
-    of them)."""
-    h, w = reference.shape[:2]
-    out = np.empty((3, ((h + step - 1) // step) * ((w + step - 1) // step)), np.float32)
-    count, k = _gain_kernel(np.ascontiguousarray(linear, np.float32), np.ascontiguousarray(reference, np.float32),
-                            np.float32(low), np.float32(high), int(step), out)
-    return int(count), out[:, :k]
-
-
-@_jit
-def _divide_kernel(linear, gain, out):
-    h, w = linear.shape[0], linear.shape[1]
-    for y in range(h):
-        for x in range(w):
-            for c in range(3):
-                out[y, x, c] = linear[y, x, c] / gain[c]
-
-
-def divide_gain(linear, gain):
-    """``linear / gain`` per channel (float32), as a new image."""
-    out = np.empty(linear.shape, np.float32)
-    _divide_kernel(np.ascontiguousarray(linear, np.float32), np.asarray(gain, np.float32), out)
-    return out
 
 
 # ------------------------------------------------------------------------------------------ size filter
@@ -487,13 +428,14 @@ def warm_up() -> float | None:
         noise = _Table()
         noise.table, noise._scale = table, 1.0
         noise_sigmas(noise, image, image)
-        change_statistic(image, image.copy(), image, 1.0, image.copy(), None, 1.0)
-        change_statistic(image, image.copy(), image, 1.0, None, (1.0, image, image), 1.0)
-        median_of_unchanged(image, image.copy(), labels)
-        gain_samples(image, image, 2.0, 200.0, 2)
-        divide_gain(image, np.ones(3, np.float32))
-        background_update(image, image.copy(), labels, np.ones(3, np.float32), 0.1, 0.0, image.copy(), image.copy(),
-                          0.1)
+        codes = np.zeros((4, 5, 3), np.uint8)
+        lut = np.ones((3, 256), np.float32)
+        base = np.empty_like(image)
+        for extra, jitter in ((image.copy(), 0.0), (None, 1.0)):
+            base_variance(image, noise, 1.0, jitter, slice(0, 4), base)
+            change_statistic(image, image.copy(), base, extra, 1.0)
+            change_statistic(None, image.copy(), base, extra, 1.0, codes, lut, keep_d2=False)
+        background_update(image, image.copy(), labels, np.ones(3, np.float32), 0.1, 0.0, image.copy(), noise, 0.1)
         background_update(image, image.copy(), labels, None, 0.1, 0.0)
         shadow_side_split(labels == 0, labels != 0, (1, 0))
         size_filter(labels == 0, 9, 9, 0.05)

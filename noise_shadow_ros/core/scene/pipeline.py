@@ -60,6 +60,14 @@ def _noise_sigma(noise, image: np.ndarray) -> np.ndarray:
     return out
 
 
+def _noise_sigma_rows(noise, rows: np.ndarray) -> np.ndarray:
+    """:func:`_noise_sigma` of pixels given as rows (K, 3) float32: the same values."""
+    out = np.empty(rows.shape, np.float32)
+    for c in range(3):
+        out[:, c] = np.asarray(noise.sigma_temporal(c, rows[:, c]), dtype=np.float32)
+    return out
+
+
 def _noise_variance(noise, image: np.ndarray, sigma: np.ndarray | None = None) -> np.ndarray:
     """The temporal noise variance (H, W, 3) float32, from ``sigma`` (:func:`_noise_sigma`) when given."""
     sigma = _noise_sigma(noise, image) if sigma is None else sigma
@@ -95,7 +103,7 @@ def bounding_box(mask: np.ndarray, margin: int = 0) -> tuple[slice, slice] | Non
             slice(max(0, int(cols[0]) - margin), min(w, int(cols[-1]) + 1 + margin)))
 
 
-def _attached_in_box(change, shadow, image, reference, image_sigma, details, mode, radius, share):
+def _attached_in_box(change, shadow, image, reference, image_sigma, noise, details, mode, radius, share):
     """:func:`~.attached.attached_shadow_step` on the box around the swept pixels (shadow-like pixels made
     change), widened by the evidence window's half-width plus one: every swept pixel's window lies inside it
     (or meets the image border where the full frame's does), so the decisions are the full frame's, at the
@@ -104,7 +112,8 @@ def _attached_in_box(change, shadow, image, reference, image_sigma, details, mod
     if box is None:   # nothing swept: the step changes nothing (and learns nothing)
         return change
     sub_details = {} if details is not None else None
-    sub = attached_shadow_step(change[box], shadow[box], image[box], reference[box], image_sigma[box] ** 2,
+    sigma = _noise_sigma(noise, image[box]) if image_sigma is None else image_sigma[box]
+    sub = attached_shadow_step(change[box], shadow[box], image[box], reference[box], sigma**2,
                                details=sub_details, mode=mode, radius=radius, share=share)
     change = change.copy()
     change[box] = sub
@@ -117,12 +126,18 @@ def _attached_in_box(change, shadow, image, reference, image_sigma, details, mod
 
 
 def gradient(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(dI/dx, dI/dy)`` per channel (DN per px), five-point central differences (exact to 4th order, so a
-    blurred edge's slope is not underestimated as a 3-point difference would)."""
+    """``(dI/dx, dI/dy)`` per channel (DN per px, up to sign), five-point central differences (exact to 4th
+    order, so a blurred edge's slope is not underestimated as a 3-point difference would):
+    ``(I[x+1] - I[x-1]) 8/12 - (I[x+2] - I[x-2]) 1/12`` in float32, the border reflected (OpenCV's
+    BORDER_REFLECT); :func:`~.kernels.change_statistic` takes the same differences at each pixel's
+    neighbours."""
     image = np.asarray(image, dtype=np.float32)
-    k = np.array([[1.0, -8.0, 0.0, 8.0, -1.0]], np.float32) / 12.0
-    gx = cv2.filter2D(image, cv2.CV_32F, k[:, ::-1], borderType=cv2.BORDER_REFLECT)
-    gy = cv2.filter2D(image, cv2.CV_32F, k.T[::-1, :], borderType=cv2.BORDER_REFLECT)
+    h, w = image.shape[:2]
+    pad = ((2, 2), (2, 2)) + ((0, 0),) * (image.ndim - 2)
+    p = np.pad(image, pad, mode="symmetric")
+    c1, c2 = np.float32(8.0 / 12.0), np.float32(1.0 / 12.0)
+    gx = (p[2:h + 2, 3:w + 3] - p[2:h + 2, 1:w + 1]) * c1 - (p[2:h + 2, 4:w + 4] - p[2:h + 2, 0:w]) * c2
+    gy = (p[3:h + 3, 2:w + 2] - p[1:h + 1, 2:w + 2]) * c1 - (p[4:h + 4, 2:w + 2] - p[0:h, 2:w + 2]) * c2
     return gx, gy
 
 
@@ -130,6 +145,31 @@ def gradient_squared(image: np.ndarray) -> np.ndarray:
     """``|grad I|^2`` per channel (DN^2 per px^2) of :func:`gradient`."""
     gx, gy = gradient(image)
     return gx * gx + gy * gy
+
+
+def comparison_base(reference: np.ndarray, noise, reference_frames: float = 1.0, jitter_px: float = 0.0,
+                    rows: slice | None = None, out: np.ndarray | None = None, backend: str = "numpy") -> np.ndarray:
+    """The change test's noise from the reference alone (H, W, 3) float32: its temporal noise variance times
+    ``1 + 1/N`` (the comparison pixel's noise and the reference's own, averaged over ``N`` frames), plus the
+    variance a camera shake of ``jitter_px`` causes at its edges, ``jitter^2 |grad B|^2`` (:func:`gradient`).
+    ``rows``: only those rows are (re)computed into ``out`` (the pipeline refreshes one band per frame; the
+    gradient is the whole image's there). ``backend="numba"``: :func:`~.kernels.base_variance` (the same
+    values) for a :class:`~.transfer.TabulatedNoise`."""
+    reference = np.asarray(reference, np.float32)
+    out = np.empty(reference.shape, np.float32) if out is None else out
+    rows = slice(0, reference.shape[0]) if rows is None else rows
+    jitter2 = jitter_px**2 if jitter_px > 0 else 0.0
+    if backend == "numba" and isinstance(noise, TabulatedNoise):
+        from .kernels import base_variance
+
+        base_variance(reference, noise, reference_frames, jitter2, rows, out)
+        return out
+    var = _noise_sigma(noise, reference[rows]) ** 2 * (1.0 + 1.0 / float(reference_frames))
+    if jitter2 > 0:
+        gx, gy = gradient(reference)
+        var = var + np.float32(jitter2) * (gx[rows] * gx[rows] + gy[rows] * gy[rows])
+    out[rows] = var
+    return out
 
 
 def estimate_jitter(frames: Sequence[np.ndarray], reference: np.ndarray, noise, quantile: float = 0.9) -> float:
@@ -180,6 +220,8 @@ def classify_scene(
     attached_radius: int = 3,
     attached_share: SweptShare | None = None,
     backend: str = "numpy",
+    changed: np.ndarray | None = None,
+    base: np.ndarray | None = None,
 ) -> np.ndarray:
     """Labels (H, W) uint8 — 0 unchanged, 50 shadow, 170 unknown (saturated or black reference), 255 change — of
     a linear image against a linear shadow-free reference, from a ``TemporalNoise`` and a ``ShadowLineModel``.
@@ -208,45 +250,50 @@ def classify_scene(
 
     ``reference_sigma``, ``image_sigma`` (H, W, 3): the noise sigma of the reference and the image if already
     computed (``noise.sigma_temporal`` per channel), so a caller that needs them too computes them once.
-    ``backend``: "numba" runs the noise look-ups and the change test as compiled passes
-    (:func:`~.kernels.noise_sigmas`, :func:`~.kernels.change_statistic`: the same decisions) for a
-    :class:`~.transfer.TabulatedNoise`.
+    ``backend``: "numba" runs the change test as one compiled pass (:func:`~.kernels.change_statistic`: the
+    same decisions) for a :class:`~.transfer.TabulatedNoise`, and the mask steps on compiled components.
+    ``changed``: the change test's result if the caller already made it (the pipeline's fused pass); everything
+    after it works on the changed pixels (rows), so its cost follows what changed, not the frame. ``base``: the
+    comparison's noise from the reference (:func:`comparison_base`) if the caller keeps it (the pipeline
+    refreshes it a band of rows per frame); the change test's variance is ``base + reference_variance``.
     """
     image = np.asarray(image, dtype=np.float32)
     reference = np.asarray(reference, dtype=np.float32)
     if image.shape != reference.shape or image.ndim != 3 or image.shape[2] != 3:
         raise ValueError(f"image {image.shape} and reference {reference.shape} must both be (H, W, 3)")
     change_confidence = confidence if change_confidence is None else change_confidence
-    if backend == "numba" and isinstance(noise, TabulatedNoise):
-        from . import kernels
-
-        if reference_sigma is None or image_sigma is None:
-            reference_sigma, image_sigma = kernels.noise_sigmas(noise, reference, image)
-        d2, changed = kernels.change_statistic(
-            image, reference, reference_sigma, reference_frames, reference_variance,
-            (jitter_px**2, *gradient(reference)) if jitter_px > 0 else None, chi_square_bound(change_confidence, 3))
+    bound3 = chi_square_bound(change_confidence, 3)
+    d2 = None
+    if changed is not None:
+        changed = np.asarray(changed, bool)
     else:
-        reference_sigma = _noise_sigma(noise, reference) if reference_sigma is None else reference_sigma
-        image_sigma = _noise_sigma(noise, image) if image_sigma is None else image_sigma
-        diff = image - reference
-        var_change = reference_sigma**2 * (1.0 + 1.0 / float(reference_frames))
-        if reference_variance is not None:
-            var_change = var_change + reference_variance
-        if jitter_px > 0:
-            var_change = var_change + (jitter_px**2) * gradient_squared(reference)
-        q = diff * diff / np.maximum(var_change, 1e-6)
-        d2 = q[..., 0] + q[..., 1] + q[..., 2]      # np.sum's order over three channels, without its strided reduce
-        changed = d2 > chi_square_bound(change_confidence, 3)
+        compiled = backend == "numba" and isinstance(noise, TabulatedNoise)
+        if base is None:
+            base = comparison_base(reference, noise, reference_frames, jitter_px,
+                                   backend="numba" if compiled else "numpy")
+        if compiled:
+            from . import kernels
+
+            d2, changed, _ = kernels.change_statistic(image, reference, base, reference_variance, bound3)
+        else:
+            diff = image - reference
+            var_change = base if reference_variance is None else base + reference_variance
+            q = diff * diff / np.maximum(var_change, 1e-6)
+            d2 = q[..., 0] + q[..., 1] + q[..., 2]      # np.sum's order over three channels, no strided reduce
+            changed = d2 > bound3
     labels = np.zeros(image.shape[:2], np.uint8)
     # shadow test only where the change test fired
     idx = np.flatnonzero(changed.ravel())
     shadow = np.zeros(image.shape[:2], bool)
     if idx.size:
-        b = reference.reshape(-1, 3)[idx].astype(np.float64)
-        i = image.reshape(-1, 3)[idx].astype(np.float64)
-        # the noise variances at the tested pixels only (squared there: the same float32 values)
-        vi = (image_sigma.reshape(-1, 3)[idx] ** 2).astype(np.float64)
-        vb = (reference_sigma.reshape(-1, 3)[idx] ** 2).astype(np.float64) / float(reference_frames)
+        b32, i32 = reference.reshape(-1, 3)[idx], image.reshape(-1, 3)[idx]
+        # the noise at the tested pixels only (looked up there, or read from the caller's: the same float32
+        # values), squared there
+        sb = _noise_sigma_rows(noise, b32) if reference_sigma is None else reference_sigma.reshape(-1, 3)[idx]
+        si = _noise_sigma_rows(noise, i32) if image_sigma is None else image_sigma.reshape(-1, 3)[idx]
+        b, i = b32.astype(np.float64), i32.astype(np.float64)
+        vi = (si**2).astype(np.float64)
+        vb = (sb**2).astype(np.float64) / float(reference_frames)
         r = np.asarray(model.shadow_ratio(b), dtype=np.float64)
         e = np.asarray(model.shadow_ratio_error(b), dtype=np.float64)
         base = b * r
@@ -304,16 +351,20 @@ def classify_scene(
                 if details is not None:
                     details["cast"] = cast
             if attached:
-                change = _attached_in_box(change, shadow, image, reference, image_sigma, details,
+                change = _attached_in_box(change, shadow, image, reference, image_sigma, noise, details,
                                           attached if isinstance(attached, str) else "object", attached_radius,
                                           attached_share)
         shadow &= ~change
     labels[shadow] = LABEL_SHADOW
     labels[change] = LABEL_CHANGE
-    high = reference >= 0.98 * max_value
-    low = reference <= 0.5
-    invalid = (high[..., 0] | high[..., 1] | high[..., 2]) | (low[..., 0] & low[..., 1] & low[..., 2])
-    labels[invalid & (labels != LABEL_UNCHANGED)] = LABEL_UNKNOWN
+    # a saturated or black reference decides nothing: tested at the labelled pixels only
+    at = np.flatnonzero(labels.ravel())
+    if at.size:
+        rows = reference.reshape(-1, 3)[at]
+        high = rows >= 0.98 * max_value
+        low = rows <= 0.5
+        invalid = (high[:, 0] | high[:, 1] | high[:, 2]) | (low[:, 0] & low[:, 1] & low[:, 2])
+        labels.ravel()[at[invalid]] = LABEL_UNKNOWN
     if details is not None:
         details.setdefault("change_size", change)
         details["change"] = change
@@ -465,6 +516,9 @@ class VideoPipeline:
         self.pixel_variance: np.ndarray | None = None
         self._detector = None
         self.refresh_windows = 8
+        self.base_bands = 8           # the change test's noise from the reference: one band of rows per frame
+        self._base = self._base_of = self._base_key = None
+        self._base_band = 0
         self.stats = PipelineStats()
         self.keep_details = False   # True: process() keeps classify_scene's intermediate decisions in last_details
         self.last_details: dict | None = None
@@ -573,27 +627,42 @@ class VideoPipeline:
         self.last_details = {} if self.keep_details else None
         encoded = self.encoded(frame)
         roi = self._roi_for(encoded.shape)
-        linear = self.linear(encoded)
         reference = self.background.background
-        if self.gain_compensation:
-            linear = self.compensate_gain(linear, reference, roi)
         self._finish_refresh()   # a refresh started at the previous frame: its model from this frame on
         if self._detector is None and self.detector_choice != "scene":
             self._detector = self._make_detector()
         sigma_ref = sigma_img = None
+        base = self._comparison_base(reference)
+        fused = self._fused_input(encoded)
+        if fused is not None:
+            linear = None
+        else:
+            linear = self.linear(encoded)
+            if self.gain_compensation:
+                linear = self.compensate_gain(linear, reference, roi)
         if self._detector is not None:
+            if linear is None:
+                linear = self._apply_gain(fused.take(encoded), reference, roi)
             self._detector.set_reference(reference)
             labels = np.array(self._detector.process(linear).labels, dtype=np.uint8)
             if roi is not None:
                 labels[~roi] = LABEL_UNCHANGED
             self.stats.detector = f"Detector({self.method})"
         else:
-            # shared by the tests, the learning, the variance
-            if self.backend == "numba" and isinstance(self.noise, TabulatedNoise):
-                from .kernels import noise_sigmas
+            changed = None
+            if linear is None:
+                # one compiled pass: the 8-bit codes linearised and gain-compensated by a per-frame table, and
+                # the change test (kernels.change_statistic); the rest works on the changed pixels
+                from . import kernels
 
-                sigma_ref, sigma_img = noise_sigmas(self.noise, reference, linear)
-            else:
+                table = self._gain_table(fused, encoded, reference, roi)
+                _, changed, linear = kernels.change_statistic(
+                    None, reference, base, self.pixel_variance,
+                    chi_square_bound(self.confidence if self.change_confidence is None else self.change_confidence,
+                                     3), encoded, table, keep_d2=False)
+            elif self.backend != "numba" or not isinstance(self.noise, TabulatedNoise):
+                # the reference implementation: the noise of both images, shared by the tests, the learning and
+                # the variance
                 sigma_ref, sigma_img = _noise_sigma(self.noise, reference), _noise_sigma(self.noise, linear)
             labels = classify_scene(linear, reference, self.noise, self.shadow, self.confidence,
                                     self.change_confidence, self.reference_frames, self.pixel_variance,
@@ -603,7 +672,7 @@ class VideoPipeline:
                                     hull_min_area=self.hull_min_area, reference_sigma=sigma_ref,
                                     image_sigma=sigma_img, attached=self.attached_evidence,
                                     attached_radius=self.attached_radius, attached_share=self.attached_share,
-                                    backend=self.backend)
+                                    backend=self.backend, changed=changed, base=base)
             if roi is not None:
                 labels[~roi] = LABEL_UNCHANGED                 # outside: never change or shadow
             if self.shadow_side:
@@ -622,7 +691,14 @@ class VideoPipeline:
         if self.background_rate > 0:
             variance = None
             if self.dynamic_variance and self.pixel_variance is not None:
-                sigma = _noise_sigma(self.noise, reference) if sigma_ref is None else sigma_ref
+                # the noise at the background: its sigmas (the reference's), or the table the compiled blend
+                # reads them from
+                if sigma_ref is not None:
+                    sigma = sigma_ref
+                elif self.backend == "numba" and isinstance(self.noise, TabulatedNoise):
+                    sigma = self.noise
+                else:
+                    sigma = _noise_sigma(self.noise, reference)
                 variance = (self.pixel_variance, sigma, self.background_rate)
             self.background.update(linear, learning_labels, variance=variance)
         # the windows a refresh reads are processed at their last frame, beside the frame path (not amortised)
@@ -681,35 +757,86 @@ class VideoPipeline:
         self._finish_refresh()
         return self.__dict__.copy()
 
-    def compensate_gain(self, linear: np.ndarray, reference: np.ndarray, roi: np.ndarray | None = None) -> np.ndarray:
-        """Divide out a global per-channel gain (camera auto-exposure, a cloud over the sun), estimated from
-        ``I / B`` over well-exposed pixels (inside ``roi`` if given), most of which show the static scene: their
-        lit mode (:func:`~.background.lit_gain`) or their median (``gain_estimate``)."""
-        step = max(1, int(np.sqrt(reference.shape[0] * reference.shape[1] / 20000)))
-        compiled = (self.backend == "numba" and linear.dtype == np.float32 and reference.dtype == np.float32
-                    and roi is None)
-        if compiled:
-            from . import kernels
+    def _comparison_base(self, reference: np.ndarray) -> np.ndarray:
+        """The change test's noise from the reference (:func:`comparison_base`), kept between frames and
+        refreshed one band of ``1 / base_bands`` of the rows per frame (the reference moves at
+        ``background_rate`` per frame and the noise model at a refresh: a full recomputation per frame would
+        follow changes that take hundreds of frames, and a refresh all at once would stall a frame); computed
+        whole after a calibration, a restored state, or a change of ``jitter_px`` or ``reference_frames``."""
+        key = (float(self.jitter_px), float(self.reference_frames))
+        compiled = "numba" if self.backend == "numba" else "numpy"
+        h = reference.shape[0]
+        if self._base is None or self._base_of is not reference or self._base_key != key:
+            self._base = comparison_base(reference, self.noise, self.reference_frames, self.jitter_px,
+                                         backend=compiled)
+            self._base_of, self._base_key, self._base_band = reference, key, 0
+            return self._base
+        band = -(-h // self.base_bands)
+        start = (self._base_band % self.base_bands) * band
+        comparison_base(reference, self.noise, self.reference_frames, self.jitter_px,
+                        rows=slice(start, min(h, start + band)), out=self._base, backend=compiled)
+        self._base_band += 1
+        return self._base
 
-            count, ratio = kernels.gain_samples(linear, reference, 2.0, 0.95 * self.max_value, step)
-            if count < 100:
-                return linear
-        else:
-            well = (reference > 2.0) & (reference < 0.95 * self.max_value)
-            ok = well[..., 0] & well[..., 1] & well[..., 2]
-            if roi is not None:
-                ok &= roi
-            if np.count_nonzero(ok) < 100:
-                return linear
-            with np.errstate(divide="ignore", invalid="ignore"):   # outside ``ok``: not used
-                ratio = linear[::step, ::step] / reference[::step, ::step]
-            ratio = channel_rows(ratio, ok[::step, ::step])  # the well-exposed pixels' ratios
+    def _fused_input(self, encoded: np.ndarray) -> np.ndarray | None:
+        """The transfer's table of linear values per 8-bit code when this frame can take the fused compiled pass
+        (numba, 8-bit input, a tabulated noise model, no analysis details kept), else None."""
+        if (self.backend != "numba" or encoded.dtype != np.uint8 or self.last_details is not None
+                or not isinstance(self.noise, TabulatedNoise) or not self.transfer._integer_lookup(encoded,
+                                                                                                self.max_value)
+                or self.max_value < 255):
+            return None
+        return self.transfer._lut("linear", self.max_value)
+
+    def _gain_table(self, lut: np.ndarray, encoded: np.ndarray, reference: np.ndarray,
+                    roi: np.ndarray | None) -> np.ndarray:
+        """(3, codes) float32: the linear value of each code divided by this frame's gain per channel
+        (:meth:`estimate_gain`): the same values as dividing the linearised frame by the gain."""
+        gain = None
+        if self.gain_compensation:
+            step = self._gain_step(reference.shape)
+            gain = self.estimate_gain(lut.take(encoded[::step, ::step]), reference, roi)
+        if gain is None:
+            return np.repeat(lut[None, :], 3, axis=0)
+        return (lut[None, :] / gain.astype(np.float32)[:, None]).astype(np.float32)
+
+    @staticmethod
+    def _gain_step(shape) -> int:
+        return max(1, int(np.sqrt(shape[0] * shape[1] / 20000)))
+
+    def estimate_gain(self, linear_grid: np.ndarray, reference: np.ndarray,
+                      roi: np.ndarray | None = None) -> np.ndarray | None:
+        """The global per-channel gain (3,) (camera auto-exposure, a cloud over the sun) from ``I / B`` over the
+        well-exposed pixels of a fixed sub-grid of about 20000 pixels (``linear_grid`` the frame's linear
+        values there; inside ``roi`` if given), most of which show the static scene: their lit mode
+        (:func:`~.background.lit_gain`) or their median (``gain_estimate``). None (no compensation) when fewer than
+        100 grid pixels are well exposed or the gain is not finite and positive; else also kept in
+        ``last_gain``."""
+        step = self._gain_step(reference.shape)
+        ref = reference[::step, ::step]
+        well = (ref > 2.0) & (ref < 0.95 * self.max_value)
+        ok = well[..., 0] & well[..., 1] & well[..., 2]
+        if roi is not None:
+            ok &= roi[::step, ::step]
+        if np.count_nonzero(ok) < 100:
+            return None
+        with np.errstate(divide="ignore", invalid="ignore"):   # outside ``ok``: not used
+            ratio = channel_rows(linear_grid / ref, ok)  # the well-exposed pixels' ratios
         gain = lit_gain(ratio) if self.gain_estimate == "lit_mode" else median_rows(ratio)
         if not np.all(np.isfinite(gain)) or np.any(gain <= 0):
-            return linear
+            return None
         self.last_gain = gain
-        if compiled:
-            return kernels.divide_gain(linear, gain.astype(np.float32))
+        return gain
+
+    def _apply_gain(self, linear: np.ndarray, reference: np.ndarray, roi: np.ndarray | None) -> np.ndarray:
+        return self.compensate_gain(linear, reference, roi) if self.gain_compensation else linear
+
+    def compensate_gain(self, linear: np.ndarray, reference: np.ndarray, roi: np.ndarray | None = None) -> np.ndarray:
+        """``linear`` with the global per-channel gain (:meth:`estimate_gain`) divided out (float32)."""
+        step = self._gain_step(reference.shape)
+        gain = self.estimate_gain(linear[::step, ::step], reference, roi)
+        if gain is None:
+            return linear
         return (linear / gain.astype(np.float32)).astype(np.float32)
 
     def run(self, frames: Iterable[np.ndarray]) -> Iterable[np.ndarray]:
