@@ -151,12 +151,11 @@ class SelfUpdatingBackground:
         """Blend ``frame`` into the background where ``labels`` say unchanged (and at ``change_rate`` where
         change/unknown); shadow pixels keep the background. Returns the background (float32).
 
-        ``variance``: ``(pixel_variance, sigma, rate)`` -- each pixel's own variance beyond the camera noise
-        (H, W, 3) float32, updated in place first at the unchanged pixels as a running average (``rate``) of
-        ``max(d^2 - sigma^2, 0)``, ``d`` the frame's difference from the background before this update and
-        ``sigma`` the camera noise of the background, (H, W, 3) or the noise model giving it (a
-        :class:`~.transfer.TabulatedNoise`: the compiled blend reads it from the table) (leaves in wind:
-        :class:`~.pipeline.VideoPipeline`'s ``dynamic_variance``)."""
+        ``variance``: ``(pixel_variance, camera_variance, rate)`` -- each pixel's own variance beyond the camera
+        noise (H, W, 3) float32, updated in place first at the unchanged pixels as a running average (``rate``)
+        of ``max(d^2 - camera_variance, 0)``, ``d`` the frame's difference from the background before this
+        update and ``camera_variance`` (H, W, 3) the camera's temporal noise variance at the background (leaves
+        in wind: :class:`~.pipeline.VideoPipeline`'s ``dynamic_variance``)."""
         if not self.ready:
             raise ValueError("update: the background is not initialised yet (add() or initialise() first)")
         frame = np.asarray(frame, dtype=np.float32)
@@ -171,12 +170,9 @@ class SelfUpdatingBackground:
             return self.background
         unchanged = labels == LABEL_UNCHANGED
         if variance is not None:
-            pixel_variance, sigma, rate = variance
-            if not isinstance(sigma, np.ndarray):   # a noise model: its sigma at the background
-                sigma = np.stack([np.asarray(sigma.sigma_temporal(c, self.background[..., c]), np.float32)
-                                  for c in range(3)], axis=-1)
+            pixel_variance, camera, rate = variance
             d = frame - self.background
-            excess = np.maximum(d * d - sigma**2, 0.0)
+            excess = np.maximum(d * d - camera, 0.0)
             # the running average at unchanged pixels only (same arithmetic as indexing them, whole-image)
             step = rate * (excess - pixel_variance)
             np.add(pixel_variance, step, out=pixel_variance, where=unchanged[..., None])
@@ -226,12 +222,11 @@ class SelfUpdatingBackground:
         labels = np.ascontiguousarray(labels, np.uint8)
         factor = self._drift_factor(frame, labels == LABEL_UNCHANGED) if self.follow_global else None
         if variance is not None:
-            pixel_variance, noise, rate = variance
-            if (pixel_variance.dtype != np.float32 or not pixel_variance.flags.c_contiguous
-                    or not hasattr(noise, "table")):   # the blend reads the noise from a TabulatedNoise's table
+            pixel_variance, camera, rate = variance
+            if pixel_variance.dtype != np.float32 or not pixel_variance.flags.c_contiguous:
                 return False
             kernels.background_update(frame, self.background, labels, factor, self.rate, self.change_rate,
-                                      pixel_variance, noise, rate)
+                                      pixel_variance, np.ascontiguousarray(camera, np.float32), rate)
         else:
             kernels.background_update(frame, self.background, labels, factor, self.rate, self.change_rate)
         return True

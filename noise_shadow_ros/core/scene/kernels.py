@@ -21,7 +21,7 @@ once.
   variance), ``D^2`` and the test: no full-frame noise, gradient or linear temporaries, no gathers;
 * :func:`background_update` -- :meth:`~.background.SelfUpdatingBackground.update`'s blend: the drift applied to
   the kept pixels and the running average in one pass, with the per-pixel variance of the background (leaves
-  in wind) updated in it, the noise at the background read from the table;
+  in wind) updated in it;
 * :func:`size_filter` -- :func:`~.pipeline.size_filter` (thesis 5.7 and the enclosed-hole fill): components
   from the rows' runs by union-find, areas and border contact per component, no label image;
 * :func:`offset_sums` -- :func:`~.geometry.shadow_offsets`' per-region counts and row/column sums (the
@@ -113,9 +113,9 @@ def _reflect(i, n):
 
 
 @_jit
-def _base_variance_kernel(reference, table, scale, ref_factor, jitter2, has_jitter, c1, c2, r0, r1, out):
-    """Rows ``r0:r1`` of the change test's noise from the reference (:func:`~.pipeline.comparison_base`): its
-    temporal noise from the table times ``1 + 1/N``, plus the shake term ``jitter^2 |grad B|^2`` from its
+def _base_variance_kernel(reference, table, scale, ref_factor, jitter2, has_jitter, c1, c2, r0, r1, out, camera):
+    """Rows ``r0:r1`` of the change test's noise from the reference (:func:`~.pipeline.comparison_base`) and of
+    the reference's camera noise variance (``camera``): its temporal noise from the table times ``1 + 1/N``, plus the shake term ``jitter^2 |grad B|^2`` from its
     gradient (:func:`~.pipeline.gradient`) at the pixel's neighbours, the border reflected."""
     h, w = reference.shape[0], reference.shape[1]
     zero = np.float32(0.0)
@@ -133,6 +133,7 @@ def _base_variance_kernel(reference, table, scale, ref_factor, jitter2, has_jitt
                 if k > top:
                     k = top
                 sb = table[c, int(k)]
+                camera[y, x, c] = sb * sb
                 var = (sb * sb) * ref_factor
                 if has_jitter:
                     gx = ((reference[y, x1, c] - reference[y, x_1, c]) * c1
@@ -143,13 +144,14 @@ def _base_variance_kernel(reference, table, scale, ref_factor, jitter2, has_jitt
                 out[y, x, c] = var
 
 
-def base_variance(reference, noise, reference_frames, jitter2, rows, out):
-    """:func:`_base_variance_kernel` into ``out`` (H, W, 3) float32 at the rows ``rows`` (a slice)."""
+def base_variance(reference, noise, reference_frames, jitter2, rows, out, camera):
+    """:func:`_base_variance_kernel` into ``out`` and ``camera`` (H, W, 3) float32 at the rows ``rows`` (a
+    slice)."""
     c1, c2 = _GRADIENT
     r0, r1, _ = rows.indices(reference.shape[0])
     _base_variance_kernel(np.ascontiguousarray(reference, np.float32), noise.table, np.float32(noise._scale),
                           np.float32(1.0 + 1.0 / float(reference_frames)), np.float32(jitter2), jitter2 > 0, c1, c2,
-                          r0, r1, out)
+                          r0, r1, out, camera)
 
 
 @_jit
@@ -208,7 +210,7 @@ _GRADIENT = (np.float32(8.0 / 12.0), np.float32(1.0 / 12.0))
 
 # ------------------------------------------------------------------------------------------ background
 @_jit
-def _blend_kernel(frame, background, labels, factor, apply_drift, rate, change_rate, table, scale, pixel_variance,
+def _blend_kernel(frame, background, labels, factor, apply_drift, rate, change_rate, camera, pixel_variance,
                   has_variance, variance_rate):
     """Pass 2 of :meth:`~.background.SelfUpdatingBackground.update` (and the pipeline's per-pixel variance
     update, which reads each pixel's background before it is updated): drift at the kept pixels, then the
@@ -222,8 +224,9 @@ def _blend_kernel(frame, background, labels, factor, apply_drift, rate, change_r
             if has_variance and still:
                 for c in range(3):
                     d = frame[y, x, c] - background[y, x, c]
-                    s = _sigma_at(table, scale, background[y, x, c], c)
-                    excess = max(d * d - s * s, zero)
+                    excess = d * d - camera[y, x, c]
+                    if excess < zero:     # max(excess, 0); NaN never arises from finite frames
+                        excess = zero
                     v = pixel_variance[y, x, c]
                     pixel_variance[y, x, c] = v + variance_rate * (excess - v)
             if still:
@@ -240,17 +243,14 @@ def _blend_kernel(frame, background, labels, factor, apply_drift, rate, change_r
 
 
 def background_update(frame, background, labels, factor, rate, change_rate, pixel_variance=None,
-                      noise=None, variance_rate=0.0):
+                      camera_variance=None, variance_rate=0.0):
     """The blend pass (in place on ``background`` and ``pixel_variance``); ``factor`` (3,) float32 the drift
-    factor ``1 + rate (drift - 1)`` or None (no drift applied); ``noise`` the
-    :class:`~.transfer.TabulatedNoise` whose sigma at the background (before the update) the variance update
-    subtracts."""
+    factor ``1 + rate (drift - 1)`` or None (no drift applied); ``camera_variance`` (H, W, 3) float32 the camera
+    noise variance at the background that the variance update subtracts."""
     has_variance = pixel_variance is not None
     empty = np.zeros((1, 1, 3), np.float32)
-    table = noise.table if has_variance else np.ones((3, 2), np.float32)
     _blend_kernel(frame, background, labels, empty[0, 0] if factor is None else factor, factor is not None,
-                  np.float32(rate), np.float32(change_rate), table,
-                  np.float32(noise._scale if has_variance else 1.0),
+                  np.float32(rate), np.float32(change_rate), camera_variance if has_variance else empty,
                   pixel_variance if has_variance else empty, has_variance, np.float32(variance_rate))
 
 
@@ -432,10 +432,11 @@ def warm_up() -> float | None:
         lut = np.ones((3, 256), np.float32)
         base = np.empty_like(image)
         for extra, jitter in ((image.copy(), 0.0), (None, 1.0)):
-            base_variance(image, noise, 1.0, jitter, slice(0, 4), base)
+            base_variance(image, noise, 1.0, jitter, slice(0, 4), base, np.empty_like(image))
             change_statistic(image, image.copy(), base, extra, 1.0)
             change_statistic(None, image.copy(), base, extra, 1.0, codes, lut, keep_d2=False)
-        background_update(image, image.copy(), labels, np.ones(3, np.float32), 0.1, 0.0, image.copy(), noise, 0.1)
+        background_update(image, image.copy(), labels, np.ones(3, np.float32), 0.1, 0.0, image.copy(), image.copy(),
+                          0.1)
         background_update(image, image.copy(), labels, None, 0.1, 0.0)
         shadow_side_split(labels == 0, labels != 0, (1, 0))
         size_filter(labels == 0, 9, 9, 0.05)

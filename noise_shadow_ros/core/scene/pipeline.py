@@ -148,23 +148,27 @@ def gradient_squared(image: np.ndarray) -> np.ndarray:
 
 
 def comparison_base(reference: np.ndarray, noise, reference_frames: float = 1.0, jitter_px: float = 0.0,
-                    rows: slice | None = None, out: np.ndarray | None = None, backend: str = "numpy") -> np.ndarray:
+                    rows: slice | None = None, out: np.ndarray | None = None, camera: np.ndarray | None = None,
+                    backend: str = "numpy") -> np.ndarray:
     """The change test's noise from the reference alone (H, W, 3) float32: its temporal noise variance times
     ``1 + 1/N`` (the comparison pixel's noise and the reference's own, averaged over ``N`` frames), plus the
-    variance a camera shake of ``jitter_px`` causes at its edges, ``jitter^2 |grad B|^2`` (:func:`gradient`).
-    ``rows``: only those rows are (re)computed into ``out`` (the pipeline refreshes one band per frame; the
-    gradient is the whole image's there). ``backend="numba"``: :func:`~.kernels.base_variance` (the same
-    values) for a :class:`~.transfer.TabulatedNoise`."""
+    variance a camera shake of ``jitter_px`` causes at its edges, ``jitter^2 |grad B|^2`` (:func:`gradient`);
+    ``camera`` (H, W, 3), if given, receives the temporal noise variance itself (what the per-pixel variance
+    update subtracts). ``rows``: only those rows are (re)computed into ``out`` and ``camera`` (the pipeline
+    refreshes one band per frame; the gradient is the whole image's there). ``backend="numba"``:
+    :func:`~.kernels.base_variance` (the same values) for a :class:`~.transfer.TabulatedNoise`."""
     reference = np.asarray(reference, np.float32)
     out = np.empty(reference.shape, np.float32) if out is None else out
+    camera = np.empty(reference.shape, np.float32) if camera is None else camera
     rows = slice(0, reference.shape[0]) if rows is None else rows
     jitter2 = jitter_px**2 if jitter_px > 0 else 0.0
     if backend == "numba" and isinstance(noise, TabulatedNoise):
         from .kernels import base_variance
 
-        base_variance(reference, noise, reference_frames, jitter2, rows, out)
+        base_variance(reference, noise, reference_frames, jitter2, rows, out, camera)
         return out
-    var = _noise_sigma(noise, reference[rows]) ** 2 * (1.0 + 1.0 / float(reference_frames))
+    camera[rows] = _noise_sigma(noise, reference[rows]) ** 2
+    var = camera[rows] * (1.0 + 1.0 / float(reference_frames))
     if jitter2 > 0:
         gx, gy = gradient(reference)
         var = var + np.float32(jitter2) * (gx[rows] * gx[rows] + gy[rows] * gy[rows])
@@ -517,7 +521,7 @@ class VideoPipeline:
         self._detector = None
         self.refresh_windows = 8
         self.base_bands = 8           # the change test's noise from the reference: one band of rows per frame
-        self._base = self._base_of = self._base_key = None
+        self._base = self._base_of = self._base_key = self._camera_variance = None
         self._base_band = 0
         self.stats = PipelineStats()
         self.keep_details = False   # True: process() keeps classify_scene's intermediate decisions in last_details
@@ -691,15 +695,7 @@ class VideoPipeline:
         if self.background_rate > 0:
             variance = None
             if self.dynamic_variance and self.pixel_variance is not None:
-                # the noise at the background: its sigmas (the reference's), or the table the compiled blend
-                # reads them from
-                if sigma_ref is not None:
-                    sigma = sigma_ref
-                elif self.backend == "numba" and isinstance(self.noise, TabulatedNoise):
-                    sigma = self.noise
-                else:
-                    sigma = _noise_sigma(self.noise, reference)
-                variance = (self.pixel_variance, sigma, self.background_rate)
+                variance = (self.pixel_variance, self._camera_variance, self.background_rate)
             self.background.update(linear, learning_labels, variance=variance)
         # the windows a refresh reads are processed at their last frame, beside the frame path (not amortised)
         self.noise_estimator.sync_every = self.refresh_windows
@@ -758,8 +754,9 @@ class VideoPipeline:
         return self.__dict__.copy()
 
     def _comparison_base(self, reference: np.ndarray) -> np.ndarray:
-        """The change test's noise from the reference (:func:`comparison_base`), kept between frames and
-        refreshed one band of ``1 / base_bands`` of the rows per frame (the reference moves at
+        """The change test's noise from the reference (:func:`comparison_base`; with the camera noise variance
+        at the reference that the per-pixel variance update subtracts, ``_camera_variance``), kept between frames
+        and refreshed one band of ``1 / base_bands`` of the rows per frame (the reference moves at
         ``background_rate`` per frame and the noise model at a refresh: a full recomputation per frame would
         follow changes that take hundreds of frames, and a refresh all at once would stall a frame); computed
         whole after a calibration, a restored state, or a change of ``jitter_px`` or ``reference_frames``."""
@@ -767,14 +764,16 @@ class VideoPipeline:
         compiled = "numba" if self.backend == "numba" else "numpy"
         h = reference.shape[0]
         if self._base is None or self._base_of is not reference or self._base_key != key:
+            self._camera_variance = np.empty(reference.shape, np.float32)
             self._base = comparison_base(reference, self.noise, self.reference_frames, self.jitter_px,
-                                         backend=compiled)
+                                         camera=self._camera_variance, backend=compiled)
             self._base_of, self._base_key, self._base_band = reference, key, 0
             return self._base
         band = -(-h // self.base_bands)
         start = (self._base_band % self.base_bands) * band
         comparison_base(reference, self.noise, self.reference_frames, self.jitter_px,
-                        rows=slice(start, min(h, start + band)), out=self._base, backend=compiled)
+                        rows=slice(start, min(h, start + band)), out=self._base, camera=self._camera_variance,
+                        backend=compiled)
         self._base_band += 1
         return self._base
 
