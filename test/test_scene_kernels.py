@@ -185,3 +185,27 @@ def test_shadow_offsets_compiled_is_the_reference(seed):
         want, want_weight = shadow_offsets(change, shadow, min_area)
         np.testing.assert_array_equal(got, want)
         assert weight == want_weight
+
+
+def test_the_compiled_shadow_ratio_lookup_is_the_numpy_one():
+    from noise_shadow_ros.core.scene.scene_shadow import SceneShadowModel
+
+    model = SceneShadowModel()
+    rng = np.random.default_rng(4)
+    lit = rng.uniform(0, 300, (2000, 3))
+    lit[:5] = 0.0                                  # the floor of every channel
+    lit[5:10, 1] = 0.0
+    for table in (rng.random((model.grid**2, 3)), -3.0 * rng.random((model.grid**2, 3))):
+        g = np.maximum(lit[:, 1], 1e-6)
+        u = np.log(np.maximum(lit[:, 0], 1e-6) / g)
+        v = np.log(np.maximum(lit[:, 2], 1e-6) / g)
+        fu = np.clip((u + model.extent) / (2 * model.extent) * model.grid - 0.5, 0, model.grid - 1)
+        fv = np.clip((v + model.extent) / (2 * model.extent) * model.grid - 0.5, 0, model.grid - 1)
+        u0, v0 = np.floor(fu).astype(np.int64), np.floor(fv).astype(np.int64)
+        u1, v1 = np.minimum(u0 + 1, model.grid - 1), np.minimum(v0 + 1, model.grid - 1)
+        a, b = (fu - u0)[:, None], (fv - v0)[:, None]
+        t = table.reshape(model.grid, model.grid, -1)
+        expected = ((1 - a) * (1 - b) * t[u0, v0] + a * (1 - b) * t[u1, v0] + (1 - a) * b * t[u0, v1]
+                    + a * b * t[u1, v1])
+        np.testing.assert_array_equal(kernels.bilinear_lookup(lit, table, model.grid, model.extent, 1e-6), expected)
+        np.testing.assert_array_equal(model._lookup(lit.reshape(40, 50, 3), table), expected.reshape(40, 50, 3))

@@ -26,8 +26,10 @@ once.
   from the rows' runs by union-find, areas and border contact per component, no label image;
 * :func:`offset_sums` -- :func:`~.geometry.shadow_offsets`' per-region counts and row/column sums (the
   learned shadow direction), from the same row-run components, in OpenCV's label order;
-* :func:`shadow_side_split` -- :func:`~.geometry.shadow_side_split`: the two column walks per pixel of the
-  rotated masks in one pass per column.
+* :func:`shadow_side_split` -- :func:`~.geometry.shadow_side_split`: the two column walks of the rotated masks,
+  all columns together row by row, on the box around candidates and change;
+* :func:`bilinear_lookup` -- :meth:`~.scene_shadow.SceneShadowModel._lookup` (the learned shadow ratios at the
+  tested pixels' colours) in one pass over the rows (float64; numba's ``log`` is numpy's there).
 
 ``cache=True`` (the detect kernels' rule: next to this module, else numba's user cache directory);
 :func:`warm_up` compiles (or loads) them once per process.
@@ -57,7 +59,7 @@ def _inline(function):
     return _njit(inline="always", nogil=True, error_model="numpy")(function)
 
 __all__ = ["AVAILABLE", "resolve_backend", "noise_sigmas", "base_variance", "change_statistic", "background_update",
-           "shadow_side_split", "size_filter", "offset_sums", "warm_up"]
+           "shadow_side_split", "size_filter", "offset_sums", "bilinear_lookup", "warm_up"]
 
 LABEL_UNCHANGED, LABEL_SHADOW, LABEL_UNKNOWN, LABEL_CHANGE = 0, 50, 170, 255
 
@@ -364,23 +366,25 @@ def offset_sums(change, shadow):
 def _side_split_down(c, ch, out):
     """:func:`~.geometry.shadow_side_split` with the axis pointing down (+y): ``c`` candidates, ``ch`` the
     change that is not candidate; per column the distance ``t`` to the next background pixel at or below and
-    ``u`` to the previous non-candidate at or above (the border is a stop just outside)."""
+    ``u`` to the previous non-candidate at or above (the border is a stop just outside). The columns are walked
+    together, row by row (the arrays are row-major), each column's walk state in a row of its own."""
     h, w = c.shape
-    t = np.empty(h, np.int32)
-    for x in range(w):
-        nxt = h
-        for y in range(h - 1, -1, -1):
+    t = np.empty((h, w), np.int32)
+    nxt = np.full(w, h, np.int64)
+    for y in range(h - 1, -1, -1):
+        for x in range(w):
             if not c[y, x] and not ch[y, x]:
-                nxt = y
-            t[y] = nxt - y
-        prv = -1
-        for y in range(h):
+                nxt[x] = y
+            t[y, x] = nxt[x] - y
+    prv = np.full(w, -1, np.int64)
+    for y in range(h):
+        for x in range(w):
             if not c[y, x]:
-                prv = y
-            u = y - prv
-            first = y - u
-            hit = first >= 0 and ch[min(max(first, 0), h - 1), x]
-            out[y, x] = c[y, x] and hit and t[y] < u
+                prv[x] = y
+            u = y - prv[x]
+            first = prv[x]                  # y - u
+            hit = first >= 0 and ch[first, x]
+            out[y, x] = c[y, x] and hit and t[y, x] < u
 
 
 def shadow_side_split(candidates, change, axis):
@@ -402,6 +406,47 @@ def shadow_side_split(candidates, change, axis):
     _side_split_down(c, ch, out)
     result[box] = np.rot90(out, -turns)
     return result
+
+
+# ------------------------------------------------------------------------------------------ shadow model
+@_jit
+def _bilinear_kernel(lit, table, grid, extent, eps, out):
+    """:meth:`~.scene_shadow.SceneShadowModel._lookup` per row, with its float64 operations in its order."""
+    span = 2 * extent
+    top = grid - 1
+    for k in range(lit.shape[0]):
+        g = max(lit[k, 1], eps)
+        u = np.log(max(lit[k, 0], eps) / g)
+        v = np.log(max(lit[k, 2], eps) / g)
+        fu = (u + extent) / span * grid - 0.5
+        fv = (v + extent) / span * grid - 0.5
+        fu = min(max(fu, 0.0), float(top))
+        fv = min(max(fv, 0.0), float(top))
+        u0 = int(np.floor(fu))
+        v0 = int(np.floor(fv))
+        u1 = min(u0 + 1, top)
+        v1 = min(v0 + 1, top)
+        a = fu - u0
+        b = fv - v0
+        w00 = (1 - a) * (1 - b)
+        w10 = a * (1 - b)
+        w01 = (1 - a) * b
+        w11 = a * b
+        for c in range(table.shape[1]):
+            out[k, c] = (w00 * table[u0 * grid + v0, c] + w10 * table[u1 * grid + v0, c]
+                         + w01 * table[u0 * grid + v1, c] + w11 * table[u1 * grid + v1, c])
+
+
+def bilinear_lookup(lit_rgb, table, grid, extent, eps):
+    """:meth:`~.scene_shadow.SceneShadowModel._lookup` (bilinear interpolation of a per-bin table (nb, C) at the
+    colours ``lit_rgb`` (..., 3)), compiled: one pass over the rows, the same float64 values."""
+    lit = np.ascontiguousarray(lit_rgb, np.float64)
+    shape = lit.shape
+    flat = lit.reshape(-1, 3)
+    table = np.ascontiguousarray(table, np.float64)
+    out = np.empty((flat.shape[0], table.shape[1]), np.float64)
+    _bilinear_kernel(flat, table, int(grid), float(extent), float(eps), out)
+    return out.reshape(shape[:-1] + (table.shape[1],))
 
 
 # ------------------------------------------------------------------------------------------ warm-up
@@ -441,6 +486,7 @@ def warm_up() -> float | None:
         shadow_side_split(labels == 0, labels != 0, (1, 0))
         size_filter(labels == 0, 9, 9, 0.05)
         offset_sums(labels == 0, labels != 0)
+        bilinear_lookup(np.ones((2, 3)), np.ones((4, 3)), 2, 1.2, 1e-6)
         _WARM["done"] = True
         _WARM["seconds"] = time.perf_counter() - t0
         return _WARM["seconds"]

@@ -41,7 +41,7 @@ from noise_shadow_ros.core.detect.postfilter import remove_small_blobs
 from noise_shadow_ros.core.detect.steps import below_umbra, fill_enclosed_holes, hull_fill
 
 from .attached import SweptShare, attached_shadow_step
-from .background import SelfUpdatingBackground, channel_rows, lit_gain, median_rows
+from .background import SelfUpdatingBackground, channel_rows, lit_gain, median_rows, sample_step
 from .geometry import ShadowDirection, shadow_side_split
 from .scene_noise import SceneNoise, SceneNoiseEstimator
 from .scene_shadow import SceneShadowModel
@@ -50,6 +50,11 @@ from .transfer import LinearisedNoise, TabulatedNoise, Transfer, transfer_from_n
 __all__ = ["classify_scene", "VideoPipeline", "size_filter", "hull_fill", "chi_square_bound"]
 
 LABEL_UNCHANGED, LABEL_SHADOW, LABEL_UNKNOWN, LABEL_CHANGE = 0, 50, 170, 255
+
+#: The scene noise learns from a fixed sub-grid of at most this many pixels per frame (``max_pixels`` of
+#: :class:`~.scene_noise.SceneNoiseEstimator`): a noise curve over 64 value bins needs no more, and a window then
+#: costs a fixed amount whatever the frame size.
+NOISE_PIXELS = 20000
 
 
 def _noise_sigma(noise, image: np.ndarray) -> np.ndarray:
@@ -509,7 +514,8 @@ class VideoPipeline:
             kernels.warm_up()
         self.shadow_direction.backend = self.backend
         self.noise_estimator = SceneNoiseEstimator(max_value=self.max_value, window=noise_window,
-                                                   **{"amortise": True, **(noise_options or {})})
+                                                   **{"amortise": True, "max_pixels": NOISE_PIXELS,
+                                                      **(noise_options or {})})
         self.shadow = SceneShadowModel(max_value=self.max_value, **(shadow_options or {}))
         self.background = SelfUpdatingBackground(rate=max(self.background_rate, 1e-9), initial_frames=1,
                                                  backend=self.backend)
@@ -801,7 +807,7 @@ class VideoPipeline:
 
     @staticmethod
     def _gain_step(shape) -> int:
-        return max(1, int(np.sqrt(shape[0] * shape[1] / 20000)))
+        return sample_step(shape)
 
     def estimate_gain(self, linear_grid: np.ndarray, reference: np.ndarray,
                       roi: np.ndarray | None = None) -> np.ndarray | None:

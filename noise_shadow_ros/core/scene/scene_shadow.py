@@ -442,8 +442,13 @@ class SceneShadowModel:
         return self._cache
 
     def _lookup(self, lit_rgb: np.ndarray, table: np.ndarray) -> np.ndarray:
-        """Bilinear interpolation of a per-bin table (nb, 3) at the colours ``lit_rgb`` (..., 3)."""
+        """Bilinear interpolation of a per-bin table (nb, 3) at the colours ``lit_rgb`` (..., 3) (compiled when
+        numba is there: :func:`~.kernels.bilinear_lookup`, the same values)."""
         lit_rgb = np.asarray(lit_rgb, dtype=np.float64)
+        from . import kernels
+
+        if kernels.AVAILABLE and lit_rgb.ndim >= 1 and lit_rgb.shape[-1] == 3:
+            return kernels.bilinear_lookup(lit_rgb, table, self.grid, self.extent, _EPS)
         g = np.maximum(lit_rgb[..., 1], _EPS)
         u = np.log(np.maximum(lit_rgb[..., 0], _EPS) / g)
         v = np.log(np.maximum(lit_rgb[..., 2], _EPS) / g)
