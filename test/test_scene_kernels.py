@@ -209,3 +209,22 @@ def test_the_compiled_shadow_ratio_lookup_is_the_numpy_one():
                     + a * b * t[u1, v1])
         np.testing.assert_array_equal(kernels.bilinear_lookup(lit, table, model.grid, model.extent, 1e-6), expected)
         np.testing.assert_array_equal(model._lookup(lit.reshape(40, 50, 3), table), expected.reshape(40, 50, 3))
+
+
+@pytest.mark.parametrize("occlusion", [False, True])
+def test_the_compiled_shadow_line_test_is_the_reference(occlusion):
+    from noise_shadow_ros.core.detect.steps import shadow_line_test
+
+    rng = np.random.default_rng(5)
+    k = 5000
+    b = rng.uniform(1, 250, (k, 3))
+    r = rng.uniform(0.02, 0.9, (k, 3))
+    n = rng.uniform(-0.3, 1.2, (k, 1))
+    i = b * (r + n * (1 - r)) * rng.normal(1.0, 0.05, (k, 3))       # on the line, below it, off it
+    e = rng.uniform(0.05, 0.2, (k, 3))
+    vi, vb = rng.uniform(0.1, 20, (k, 3)), rng.uniform(0.01, 2, (k, 3))
+    expected = shadow_line_test(i, b, r, e, vi, vb, 6.18, occlusion)
+    got = shadow_line_test(i, b, r, e, vi, vb, 6.18, occlusion, backend="numba")
+    for name, a, g in zip(("is_shadow", "occluded", "n", "chi2"), expected, got):
+        np.testing.assert_array_equal(g, a, err_msg=name)
+    assert 0.1 < expected[0].mean() < 0.9 and (expected[1].any() == occlusion)

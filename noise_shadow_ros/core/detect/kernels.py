@@ -45,7 +45,8 @@ except ImportError:  # pragma: no cover - numba is an install requirement; the n
     njit = None
 
 __all__ = ["AVAILABLE", "BACKENDS", "resolve_backend", "changed_outside", "changed_full", "small_blob_keep",
-           "shadow_likelihood_classify", "noise_limited_classify", "scatter_outputs", "blob_points", "warm_up"]
+           "shadow_likelihood_classify", "noise_limited_classify", "scatter_outputs", "blob_points",
+           "shadow_line_rows", "warm_up"]
 
 AVAILABLE = njit is not None
 BACKENDS = ("numba", "numpy")
@@ -338,6 +339,81 @@ def blob_points(mask, min_area):
     ry, rs, re, parent = (np.empty(runs, np.int32) for _ in range(4))
     return _blob_points(mask, int(min_area), ry, rs, re, parent, np.empty(h + 1, np.int64), np.empty(runs, np.int64),
                         np.empty(runs, np.int64))
+
+
+# ------------------------------------------------------------------------------------------ shadow line (rows)
+@_jit
+def _shadow_line_kernel(i, b, r, e, vi, vb, bound, occlusion, is_shadow, occluded, n_out, chi_out):
+    """:func:`~.steps.shadow_line_test` (and :func:`~.steps.below_umbra`) per row, with their float64
+    operations in their order."""
+    for k in range(i.shape[0]):
+        num = 0.0
+        den = 0.0
+        for c in range(3):
+            base = b[k, c] * r[k, c]
+            slope = b[k, c] * (1.0 - r[k, c])
+            be = base * e[k, c]
+            var = vi[k, c] + vb[k, c] * r[k, c] * r[k, c] + be * be
+            w = 1.0 / max(var, 1e-9)
+            if c == 0:
+                num = w * (i[k, c] - base) * slope
+                den = w * slope * slope
+            else:
+                num = num + w * (i[k, c] - base) * slope
+                den = den + w * slope * slope
+        n = num / max(den, 1e-12)
+        n = min(max(n, 0.0), 1.0)
+        chi = 0.0
+        for c in range(3):
+            base = b[k, c] * r[k, c]
+            slope = b[k, c] * (1.0 - r[k, c])
+            be = base * e[k, c]
+            w = 1.0 / max(vi[k, c] + vb[k, c] * r[k, c] * r[k, c] + be * be, 1e-9)
+            resid = i[k, c] - base - n * slope
+            q = resid * resid * w
+            chi = q if c == 0 else chi + q
+        n_out[k] = n
+        chi_out[k] = chi
+        shadow = chi <= bound and i[k, 1] < b[k, 1]
+        deep = False
+        if occlusion and not shadow and n <= 0.0:
+            num = 0.0
+            den = 0.0
+            for c in range(3):
+                base = b[k, c] * r[k, c]
+                be = base * e[k, c]
+                w = 1.0 / max(vi[k, c] + vb[k, c] * r[k, c] * r[k, c] + be * be, 1e-9)
+                if c == 0:
+                    num = w * i[k, c] * base
+                    den = w * base * base
+                else:
+                    num = num + w * i[k, c] * base
+                    den = den + w * base * base
+            a = num / max(den, 1e-12)
+            a = min(max(a, 0.0), 1.0)
+            chi_a = 0.0
+            for c in range(3):
+                base = b[k, c] * r[k, c]
+                resid = i[k, c] - a * base
+                ar = a * r[k, c]
+                abe = a * base * e[k, c]
+                variance = vi[k, c] + vb[k, c] * (ar * ar) + abe * abe
+                q = resid * resid / max(variance, 1e-9)
+                chi_a = q if c == 0 else chi_a + q
+            deep = chi_a <= bound
+        occluded[k] = deep
+        is_shadow[k] = shadow or deep
+
+
+def shadow_line_rows(image, reference, ratio, ratio_error, image_variance, reference_variance, bound, occlusion):
+    """:func:`~.steps.shadow_line_test` compiled: ``(is_shadow, occluded, n, chi2)`` of rows (K, 3) float64."""
+    k = image.shape[0]
+    is_shadow, occluded = np.empty(k, np.bool_), np.empty(k, np.bool_)
+    n, chi2 = np.empty(k, np.float64), np.empty(k, np.float64)
+    args = [np.ascontiguousarray(a, np.float64) for a in (image, reference, ratio, ratio_error, image_variance,
+                                                          reference_variance)]
+    _shadow_line_kernel(*args, float(bound), bool(occlusion), is_shadow, occluded, n, chi2)
+    return is_shadow, occluded, n, chi2
 
 
 # ------------------------------------------------------------------------------------------ shadow_likelihood
@@ -645,6 +721,7 @@ def warm_up() -> float | None:
                             np.zeros(p, np.bool_), np.zeros(p, np.bool_), image.copy())
         small_blob_keep(index, 3, 1, 8)
         blob_points(np.ones((3, 4), np.uint8), 2)
+        shadow_line_rows(*(np.ones((2, 3)) * v for v in (0.2, 1.0, 0.5, 0.1, 1.0, 1.0)), 5.0, True)
         _WARM["done"] = True
         _WARM["seconds"] = time.perf_counter() - t0
         return _WARM["seconds"]

@@ -32,7 +32,8 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-__all__ = ["DECISION_STEPS", "MASK_STEPS", "fill_enclosed_holes", "hull_fill", "below_umbra", "apply_mask_steps"]
+__all__ = ["DECISION_STEPS", "MASK_STEPS", "fill_enclosed_holes", "hull_fill", "shadow_line_test", "below_umbra",
+           "apply_mask_steps"]
 
 #: Every named step and what it does (see the module docstring).
 DECISION_STEPS = {
@@ -90,6 +91,55 @@ def hull_fill(change: np.ndarray, shadow: np.ndarray, min_area: int = 30, backen
     return change | (shadow & hulls.astype(bool))
 
 
+def _sum3(x: np.ndarray) -> np.ndarray:
+    """The sum over the three channels of rows (K, 3), in a fixed order ``(x0 + x1) + x2`` (np.sum's order over
+    a short axis depends on its iterator; the compiled kernels add the same way)."""
+    return x[:, 0] + x[:, 1] + x[:, 2]
+
+
+def shadow_line_test(image: np.ndarray, reference: np.ndarray, ratio: np.ndarray, ratio_error: np.ndarray,
+                     image_variance: np.ndarray, reference_variance: np.ndarray, bound: float,
+                     occlusion: bool = False, backend: str = "numpy"):
+    """The shadow test on the dual-illumination line (4.13) with the noise region of (5.1)-(5.2), in RGB, for
+    changed pixels given as rows (K, 3) float64: the shadow line of the reference colour ``B`` is
+    ``P(n) = B (r + n (1 - r))`` (``ratio`` r and its relative error ``ratio_error`` from the shadow-line model);
+    ``n`` is fitted by weighted least squares and clipped to [0, 1]; the residual is weighed by the noise at the
+    shadowed value (``image_variance``), the reference's noise carried along the line (``reference_variance``,
+    already divided by its frame count, times ``r^2``) and the line model's own error ``(B r e)^2`` (SPEC section
+    4); the pixel is shadow when the chi-square(2) statistic is within ``bound`` and it is darker in green.
+    ``occlusion``: the :func:`below_umbra` step for the pixels that fail with ``n`` clipped at 0.
+
+    Returns ``(is_shadow, occluded, n, chi2)`` (occluded: accepted by the below-umbra step). ``backend="numba"``:
+    :func:`~.kernels.shadow_line_rows` (the same float64 operations in the same order: the same decisions)."""
+    if backend == "numba":
+        from .kernels import shadow_line_rows
+
+        return shadow_line_rows(image, reference, ratio, ratio_error, image_variance, reference_variance, bound,
+                                bool(occlusion))
+    i, b, r, e, vi, vb = image, reference, ratio, ratio_error, image_variance, reference_variance
+    base = b * r
+    slope = b * (1.0 - r)
+    # variance of I - P(n): comparison noise + reference noise carried along the line + line-model error
+    var = vi + vb * r * r + (base * e) ** 2
+    w = 1.0 / np.maximum(var, 1e-9)
+    n = _sum3(w * (i - base) * slope) / np.maximum(_sum3(w * slope * slope), 1e-12)
+    n = np.clip(n, 0.0, 1.0)
+    resid = i - base - n[:, None] * slope
+    chi2 = _sum3(resid * resid * w)
+    is_shadow = (chi2 <= bound) & (i[:, 1] < b[:, 1])
+    occluded = np.zeros(i.shape[0], bool)
+    if occlusion:
+        # below the umbra (n clipped at 0): the pixel also lost part of the ambient light (a contact shadow under
+        # an object blocks part of the sky too): I = a B r with a in (0, 1], the umbra's colour at a lower level;
+        # fitted and tested like the line, same confidence and dof
+        deep = ~is_shadow & (n <= 0.0)
+        if np.any(deep):
+            accepted = below_umbra(i[deep], base[deep], r[deep], e[deep], vi[deep], vb[deep], bound)
+            occluded[np.flatnonzero(deep)[accepted]] = True
+        is_shadow = is_shadow | occluded
+    return is_shadow, occluded, n, chi2
+
+
 def below_umbra(image: np.ndarray, base: np.ndarray, ratio: np.ndarray, ratio_error: np.ndarray,
                 image_variance: np.ndarray, reference_variance: np.ndarray, bound: float) -> np.ndarray:
     """Which of the given pixels are the umbra's colour at a lower level (rows of (N, 3) arrays).
@@ -100,12 +150,12 @@ def below_umbra(image: np.ndarray, base: np.ndarray, ratio: np.ndarray, ratio_er
     [0, 1] is fitted by weighted least squares, and the pixel is accepted when the residual's chi-square is within
     ``bound`` (:func:`~noise_shadow_ros.core.detect.common.chi_square_bound`, the shadow test's)."""
     w = 1.0 / np.maximum(image_variance + reference_variance * ratio * ratio + (base * ratio_error) ** 2, 1e-9)
-    a = np.sum(w * image * base, axis=1) / np.maximum(np.sum(w * base * base, axis=1), 1e-12)
+    a = _sum3(w * image * base) / np.maximum(_sum3(w * base * base), 1e-12)
     a = np.clip(a, 0.0, 1.0)
     residual = image - a[:, None] * base
     # the line-model error scales with the fitted level
     variance = image_variance + reference_variance * (a[:, None] * ratio) ** 2 + (a[:, None] * base * ratio_error) ** 2
-    chi = np.sum(residual * residual / np.maximum(variance, 1e-9), axis=1)
+    chi = _sum3(residual * residual / np.maximum(variance, 1e-9))
     return chi <= bound
 
 
