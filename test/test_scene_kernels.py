@@ -228,3 +228,26 @@ def test_the_compiled_shadow_line_test_is_the_reference(occlusion):
     for name, a, g in zip(("is_shadow", "occluded", "n", "chi2"), expected, got):
         np.testing.assert_array_equal(g, a, err_msg=name)
     assert 0.1 < expected[0].mean() < 0.9 and (expected[1].any() == occlusion)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_size_filter_compiled_on_sparse_masks_is_the_reference(seed):
+    """Objects with holes (some at the border) and isolated false alarms in a mostly empty frame: the compiled
+    filter works on the box around what survives the blob rule; the reference on the whole frame."""
+    import cv2
+
+    from noise_shadow_ros.core.scene.pipeline import size_filter
+
+    rng = np.random.default_rng(100 + seed)
+    shape = (int(rng.integers(30, 90)), int(rng.integers(30, 90)))
+    change = rng.random(shape) < 0.002                          # false alarms
+    for _ in range(int(rng.integers(0, 4))):                    # rings (holes inside), anywhere, some cut by the border
+        y, x, r = int(rng.integers(0, shape[0])), int(rng.integers(0, shape[1])), int(rng.integers(2, 9))
+        ring = np.zeros(shape, np.uint8)
+        cv2.circle(ring, (x, y), r, 1, thickness=int(rng.integers(1, 3)))
+        change |= ring.astype(bool)
+    for blob, hole, enclosed in ((9, 9, 0.0), (9, 9, 0.05), (0, 9, 0.05), (9, 0, 0.0), (3, 40, 0.2)):
+        np.testing.assert_array_equal(size_filter(change, blob, hole, enclosed, backend="numba"),
+                                      size_filter(change, blob, hole, enclosed), err_msg=f"{blob} {hole} {enclosed}")
+    tiny = np.zeros((2, 3), bool)
+    np.testing.assert_array_equal(size_filter(tiny, backend="numba"), size_filter(tiny))

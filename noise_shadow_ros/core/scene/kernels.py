@@ -257,50 +257,64 @@ def background_update(frame, background, labels, factor, rate, change_rate, pixe
 
 
 # ------------------------------------------------------------------------------------------ size filter
-@_jit
-def _size_filter_kernel(mask, blob_area, hole_area, ry, rs, re, parent, row_start, area, border):
-    h, w = mask.shape
-    if blob_area > 0:
-        n = _components(mask, False, True, ry, rs, re, parent, row_start)
-        for k in range(n):
-            area[k] = 0
-        for k in range(n):
-            area[_find(parent, k)] += re[k] - rs[k] + 1
-        for k in range(n):
-            if area[_find(parent, k)] <= blob_area:
-                for x in range(rs[k], re[k] + 1):
-                    mask[ry[k], x] = 0
-    if hole_area > 0:
-        n = _components(mask, True, False, ry, rs, re, parent, row_start)
-        for k in range(n):
-            area[k] = 0
-            border[k] = False
-        for k in range(n):
-            root = _find(parent, k)
-            area[root] += re[k] - rs[k] + 1
-            if rs[k] == 0 or re[k] == w - 1 or ry[k] == 0 or ry[k] == h - 1:
-                border[root] = True
-        for k in range(n):
-            root = _find(parent, k)
-            if area[root] < hole_area and (not border[root] or area[root] < 9):
-                for x in range(rs[k], re[k] + 1):
-                    mask[ry[k], x] = 1
-
-
 def size_filter(change, blob_area: int = 9, hole_area: int = 9, enclosed_fraction: float = 0.0):
-    """:func:`~.pipeline.size_filter`, compiled: the same mask. Components are found from the rows' runs
-    (union-find over runs, not pixels), so neither a label image nor a gather over it is made."""
-    mask = np.ascontiguousarray(change, dtype=np.uint8).copy()
+    """:func:`~.pipeline.size_filter`, compiled: the same mask. The small blobs go first, by union-find over the
+    changed pixels' sorted indices alone (:func:`~noise_shadow_ros.core.detect.kernels.small_blob_keep`); the
+    holes are then filled on the box around what is left, widened by two pixels of background (every hole lies
+    inside it; the background around it is one component touching the box's border, of at least 16 px, as the
+    scene beyond it touches the image's border), by components of the rows' runs (no label image)."""
+    from noise_shadow_ros.core.detect.kernels import small_blob_keep
+
+    change = np.asarray(change, bool)
+    h, w = change.shape
     if enclosed_fraction > 0:
-        hole_area = max(hole_area, int(enclosed_fraction * mask.size))
+        hole_area = max(hole_area, int(enclosed_fraction * change.size))
+    index = np.flatnonzero(change.ravel())
+    if blob_area > 0 and index.size:
+        index = index[small_blob_keep(index, w, int(blob_area), 8)]
+    out = np.zeros((h, w), bool)
+    if index.size == 0:
+        if 0 < h * w < min(hole_area, 9):    # the whole (tiny) image: one border hole of fewer than 9 px
+            out[:] = True
+        return out
+    rows, cols = index // w, index % w
+    y0, y1 = max(0, int(rows.min()) - 2), min(h, int(rows.max()) + 3)
+    x0, x1 = max(0, int(cols.min()) - 2), min(w, int(cols.max()) + 3)
+    mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
+    mask.ravel()[(rows - y0) * (x1 - x0) + (cols - x0)] = 1
+    if hole_area > 0:
+        ch, cw = mask.shape
+        runs = ch * ((cw + 2) // 2)
+        ry, rs, re, parent = (np.empty(runs, np.int32) for _ in range(4))
+        area = np.empty(runs, np.int64)
+        border = np.empty(runs, np.bool_)
+        _hole_fill_kernel(mask, int(hole_area), ry, rs, re, parent, np.empty(ch + 1, np.int64), area, border)
+    out[y0:y1, x0:x1] = mask.astype(bool)
+    return out
+
+
+@_jit
+def _hole_fill_kernel(mask, hole_area, ry, rs, re, parent, row_start, area, border):
+    """The hole pass of the size filter (thesis 5.7's holes, the enclosed holes) on a box of the image: a
+    4-connected component of the
+    background touches the border when it reaches any side of the box (the box's sides are the image's border
+    or lie in the background around the mask, which reaches it); holes of fewer than ``hole_area`` px that do
+    not touch it, and of fewer than 9 that do, are filled."""
     h, w = mask.shape
-    runs = h * ((w + 2) // 2)
-    ry, rs, re, parent = (np.empty(runs, np.int32) for _ in range(4))
-    area = np.empty(runs, np.int64)
-    border = np.empty(runs, np.bool_)
-    _size_filter_kernel(mask, int(blob_area), int(hole_area), ry, rs, re, parent, np.empty(h + 1, np.int64), area,
-                        border)
-    return mask.astype(bool)
+    n = _components(mask, True, False, ry, rs, re, parent, row_start)
+    for k in range(n):
+        area[k] = 0
+        border[k] = False
+    for k in range(n):
+        root = _find(parent, k)
+        area[root] += re[k] - rs[k] + 1
+        if rs[k] == 0 or re[k] == w - 1 or ry[k] == 0 or ry[k] == h - 1:
+            border[root] = True
+    for k in range(n):
+        root = _find(parent, k)
+        if area[root] < hole_area and (not border[root] or area[root] < 9):
+            for x in range(rs[k], re[k] + 1):
+                mask[ry[k], x] = 1
 
 
 # ------------------------------------------------------------------------------------------ shadow offsets
@@ -485,6 +499,7 @@ def warm_up() -> float | None:
         background_update(image, image.copy(), labels, None, 0.1, 0.0)
         shadow_side_split(labels == 0, labels != 0, (1, 0))
         size_filter(labels == 0, 9, 9, 0.05)
+        size_filter(labels != 0, 9, 9, 0.05)
         offset_sums(labels == 0, labels != 0)
         bilinear_lookup(np.ones((2, 3)), np.ones((4, 3)), 2, 1.2, 1e-6)
         _WARM["done"] = True
