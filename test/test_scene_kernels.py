@@ -251,3 +251,26 @@ def test_size_filter_compiled_on_sparse_masks_is_the_reference(seed):
                                       size_filter(change, blob, hole, enclosed), err_msg=f"{blob} {hole} {enclosed}")
     tiny = np.zeros((2, 3), bool)
     np.testing.assert_array_equal(size_filter(tiny, backend="numba"), size_filter(tiny))
+
+
+def test_the_compiled_noise_window_statistics_are_the_numpy_ones(monkeypatch):
+    """One window of 8-bit frames (static pixels of several levels, a moving object, a drifting patch, a
+    saturated one): the compiled per-pixel statistics and static test give the numpy code's noise sums."""
+    import noise_shadow_ros.core.scene.scene_noise as scene_noise
+
+    rng = np.random.default_rng(6)
+    level = rng.uniform(0.2, 2.4, (1, 60, 80, 1))
+    stack = (rng.normal(100, 2, (8, 60, 80, 3)) * level).clip(0, 255).astype(np.uint8)
+    stack[4:, :10] = 200                                               # an object arrives
+    stack[:, 20:30, :10] += np.arange(8, dtype=np.uint8)[:, None, None, None] * 3   # a slow ramp
+    stack[:, 40:45, 40:45] = 255                                       # saturated
+    states = {}
+    for name in ("compiled", "numpy"):
+        if name == "numpy":
+            monkeypatch.setattr(scene_noise, "_compiled", lambda: None)
+        est = scene_noise.SceneNoiseEstimator(window=8)
+        est.update_window(stack)
+        states[name] = (est._w, est._s, est._m, est.last_static_fraction)
+    for a, b in zip(states["compiled"], states["numpy"]):
+        np.testing.assert_allclose(a, b, rtol=1e-6)
+    assert 0.3 < states["numpy"][3] < 0.95

@@ -28,6 +28,8 @@ once.
   learned shadow direction), from the same row-run components, in OpenCV's label order;
 * :func:`shadow_side_split` -- :func:`~.geometry.shadow_side_split`: the two column walks of the rotated masks,
   all columns together row by row, on the box around candidates and change;
+* :func:`window_moments`, :func:`window_rejects` -- the scene noise windows' per-pixel statistics and static
+  test (:class:`~.scene_noise.SceneNoiseEstimator`) in one pass each;
 * :func:`bilinear_lookup` -- :meth:`~.scene_shadow.SceneShadowModel._lookup` (the learned shadow ratios at the
   tested pixels' colours) in one pass over the rows (float64; numba's ``log`` is numpy's there).
 
@@ -59,7 +61,8 @@ def _inline(function):
     return _njit(inline="always", nogil=True, error_model="numpy")(function)
 
 __all__ = ["AVAILABLE", "resolve_backend", "noise_sigmas", "base_variance", "change_statistic", "background_update",
-           "shadow_side_split", "size_filter", "offset_sums", "bilinear_lookup", "warm_up"]
+           "shadow_side_split", "size_filter", "offset_sums", "bilinear_lookup", "window_moments", "window_rejects",
+           "warm_up"]
 
 LABEL_UNCHANGED, LABEL_SHADOW, LABEL_UNKNOWN, LABEL_CHANGE = 0, 50, 170, 255
 
@@ -422,6 +425,90 @@ def shadow_side_split(candidates, change, axis):
     return result
 
 
+# ------------------------------------------------------------------------------------------ scene noise windows
+@_jit
+def _window_moments_kernel(stack, t, tt, max_value, bins, mean, var, slope, drift, bin_index, top):
+    n = stack.shape[0]
+    half = n // 2
+    h, w, nc = stack.shape[1], stack.shape[2], stack.shape[3]
+    fn, fn1, fh = np.float32(n), np.float32(n - 1), np.float32(half)
+    scale = np.float32(bins) / np.float32(max_value)
+    for y in range(h):
+        for x in range(w):
+            for c in range(nc):
+                s = np.float32(0.0)
+                a = np.float32(0.0)
+                b = np.float32(0.0)
+                sl = np.float32(0.0)
+                mx = np.float32(stack[0, y, x, c])
+                for k in range(n):
+                    v = np.float32(stack[k, y, x, c])
+                    s += v
+                    sl += t[k] * v
+                    if k < half:
+                        a += v
+                    if k >= n - half:
+                        b += v
+                    if v > mx:
+                        mx = v
+                m = s / fn
+                q = np.float32(0.0)
+                for k in range(n):
+                    d = np.float32(stack[k, y, x, c]) - m
+                    q += d * d
+                mean[y, x, c] = m
+                var[y, x, c] = q / fn1
+                slope[y, x, c] = abs(sl) / tt
+                drift[y, x, c] = abs(a / fh - b / fh)
+                i = int(m * scale)
+                if i < 0:
+                    i = 0
+                if i > bins - 1:
+                    i = bins - 1
+                bin_index[y, x, c] = i
+                top[y, x, c] = mx
+
+
+def window_moments(stack, t, max_value, bins):
+    """:class:`~.scene_noise.SceneNoiseEstimator`'s per-pixel window statistics in one pass over a window
+    ``(n, H, W, C)`` (8/16-bit or float32): mean, variance (ddof 1), the least-squares slope ``|sum t x| /
+    sum t^2`` (``t`` centred frame times), the drift between the two halves' means, the value bin of the mean and
+    the largest value, each summed frame by frame in float32."""
+    stack = np.ascontiguousarray(stack)
+    shape = stack.shape[1:]
+    out = [np.empty(shape, np.float32) for _ in range(4)]
+    bin_index = np.empty(shape, np.int64)
+    top = np.empty(shape, np.float32)
+    t = np.ascontiguousarray(t, np.float32)
+    _window_moments_kernel(stack, t, np.float32(np.sum(t * t)), float(max_value), int(bins), *out, bin_index, top)
+    return (*out, bin_index, top)
+
+
+@_jit
+def _window_rejects_kernel(mean, var, slope, drift, bin_index, top, first, reject, half, tt, max_value, bad):
+    h, w, nc = mean.shape
+    for y in range(h):
+        for x in range(w):
+            any_bad = False
+            for c in range(nc):
+                e = max(first[c, bin_index[y, x, c]], 1e-6)
+                if (var[y, x, c] > reject * e or drift[y, x, c] > 3.3 * np.sqrt(e * (2.0 / half))
+                        or slope[y, x, c] > 3.3 * np.sqrt(e / tt) or mean[y, x, c] < 0.5
+                        or top[y, x, c] >= max_value):
+                    any_bad = True
+            bad[y, x] = 1 if any_bad else 0
+
+
+def window_rejects(mean, var, slope, drift, bin_index, top, first, reject, half, tt, max_value):
+    """The window's non-static pixels (H, W) uint8 before the dilation: in any channel the variance above the
+    rejection point of the first noise estimate ``first`` (C, bins) at its bin, the drift or the slope beyond
+    3.3 standard errors, black or saturated."""
+    bad = np.empty(mean.shape[:2], np.uint8)
+    _window_rejects_kernel(mean, var, slope, drift, bin_index, top, np.ascontiguousarray(first, np.float64),
+                           float(reject), int(half), float(tt), float(max_value), bad)
+    return bad
+
+
 # ------------------------------------------------------------------------------------------ shadow model
 @_jit
 def _bilinear_kernel(lit, table, grid, extent, eps, out):
@@ -502,6 +589,9 @@ def warm_up() -> float | None:
         size_filter(labels != 0, 9, 9, 0.05)
         offset_sums(labels == 0, labels != 0)
         bilinear_lookup(np.ones((2, 3)), np.ones((4, 3)), 2, 1.2, 1e-6)
+        for dtype in (np.uint8, np.uint16, np.float32):
+            moments = window_moments(np.ones((4, 2, 2, 3), dtype), np.arange(4, dtype=np.float32) - 1.5, 255.0, 8)
+            window_rejects(*moments, np.ones((3, 8)), 2.0, 2, 5.0, 255.0)
         _WARM["done"] = True
         _WARM["seconds"] = time.perf_counter() - t0
         return _WARM["seconds"]

@@ -355,22 +355,32 @@ class SceneNoiseEstimator:
     def _window_steps(self, stack: np.ndarray):
         """:meth:`update_window` as a generator: it yields between its steps (the amortised updates run one
         step each)."""
-        stack = np.asarray(stack, dtype=np.float32)
+        compiled = _compiled()
+        stack = np.asarray(stack)
+        if compiled is None or stack.dtype not in (np.uint8, np.uint16, np.float32):
+            stack = np.asarray(stack, dtype=np.float32)
         if stack.ndim == 3:
             stack = stack[..., None]
         n = stack.shape[0]
         if n != self.window:
             raise ValueError(f"window has {n} frames, expected {self.window}")
         nc = len(self.channels)
-        mean = stack.mean(axis=0)                       # (H, W, C)
-        var = stack.var(axis=0, ddof=1)
-        yield
         half = n // 2
-        # least-squares slope over the window (a moving penumbra or a slow ramp), in DN per frame
         t = np.arange(n, dtype=np.float32) - (n - 1) / 2.0
-        slope = np.abs(np.tensordot(t, stack, axes=(0, 0))) / float(np.sum(t * t))
-        drift = np.abs(stack[:half].mean(axis=0) - stack[n - half:].mean(axis=0))
-        bin_index = np.clip((mean / self.max_value * self.bins).astype(np.int64), 0, self.bins - 1)
+        if compiled is not None:
+            # the per-pixel statistics in one compiled pass over the window (the same quantities, summed frame
+            # by frame)
+            mean, var, slope, drift, bin_index, top = compiled.window_moments(stack, t, self.max_value, self.bins)
+            yield
+        else:
+            mean = stack.mean(axis=0)                       # (H, W, C)
+            var = stack.var(axis=0, ddof=1)
+            yield
+            # least-squares slope over the window (a moving penumbra or a slow ramp), in DN per frame
+            slope = np.abs(np.tensordot(t, stack, axes=(0, 0))) / float(np.sum(t * t))
+            drift = np.abs(stack[:half].mean(axis=0) - stack[n - half:].mean(axis=0))
+            bin_index = np.clip((mean / self.max_value * self.bins).astype(np.int64), 0, self.bins - 1)
+            top = stack.max(axis=0)
         yield
         # robust first estimate per channel and bin: median of per-pixel variances / median of chi2(n-1)/(n-1)
         first = np.empty((nc, self.bins))
@@ -379,13 +389,17 @@ class SceneNoiseEstimator:
             count = np.bincount(bin_index[..., c].ravel(), minlength=self.bins)
             first[c] = _smooth_noise_curve(median, count, self.bins)
             yield
-        expected = np.stack([first[c][bin_index[..., c]] for c in range(nc)], axis=-1)
-        expected = np.maximum(expected, 1e-6)
-        bad = var > self._reject_factor * expected
-        bad |= drift > 3.3 * np.sqrt(expected * (2.0 / half))
-        bad |= slope > 3.3 * np.sqrt(expected / float(np.sum(t * t)))
-        bad |= (mean < 0.5) | (stack.max(axis=0) >= self.max_value)    # clipped at black or saturated
-        bad_pixel = np.any(bad, axis=-1).astype(np.uint8)
+        if compiled is not None:
+            bad_pixel = compiled.window_rejects(mean, var, slope, drift, bin_index, top, first, self._reject_factor,
+                                                half, float(np.sum(t * t)), self.max_value)
+        else:
+            expected = np.stack([first[c][bin_index[..., c]] for c in range(nc)], axis=-1)
+            expected = np.maximum(expected, 1e-6)
+            bad = var > self._reject_factor * expected
+            bad |= drift > 3.3 * np.sqrt(expected * (2.0 / half))
+            bad |= slope > 3.3 * np.sqrt(expected / float(np.sum(t * t)))
+            bad |= (mean < 0.5) | (top >= self.max_value)    # clipped at black or saturated
+            bad_pixel = np.any(bad, axis=-1).astype(np.uint8)
         bad_pixel = cv2.dilate(bad_pixel, np.ones((3, 3), np.uint8)).astype(bool)
         static = ~bad_pixel
         yield
@@ -424,6 +438,13 @@ class SceneNoiseEstimator:
 
     def sigma_temporal(self, channel, value):
         return self.model().sigma_temporal(channel, value)
+
+
+def _compiled():
+    """The compiled window statistics (:mod:`.kernels`), or None without numba (the numpy code then runs)."""
+    from . import kernels
+
+    return kernels if kernels.AVAILABLE else None
 
 
 def _binned_median(index: np.ndarray, values: np.ndarray, bins: int) -> np.ndarray:
