@@ -16,9 +16,10 @@ over the sum of their per-frame times) and the ratio ours / MOG2; reported: the 
 per-frame latency over all timed frames (median, p99, max): those include the frames on which the noise windows'
 steps, the noise refresh and the shadow re-learning run (they run inside ``process``).
 
-Memory: the scene state's largest size over the run, per pixel (``state B/px``: the background and the
-per-pixel variance, 24 B/px, plus the noise estimator's buffered window and the window being processed, of frames
-subsampled to at most 200k pixels) and the fixed-size models (JSON ``state_bytes_max.fixed``).
+Memory: the scene state's largest size over the run, per pixel (``state B/px``: the background, the per-pixel
+variance, the change test's noise from the reference and the camera noise variance there, float32 RGB each,
+48 B/px, plus the noise estimator's buffered window and the window being processed, of frames subsampled to at
+most 80k pixels) and the fixed-size models (JSON ``state_bytes_max.fixed``).
 
 Single thread: ``cv2.setNumThreads(1)``, one numba thread, one BLAS / OpenMP thread (set before numpy loads).
 Settings: the pipeline's defaults (the product's configuration; nothing is chosen here) and MOG2's
@@ -89,14 +90,15 @@ def _arrays_bytes(objects) -> int:
 
 
 def state_bytes(pipe: VideoPipeline) -> dict:
-    """The scene state's memory now: per-pixel arrays (background, per-pixel variance, the noise window's
-    buffered frames and the pending window's arrays) and the fixed-size models (noise sums and table, shadow
+    """The scene state's memory now: per-pixel arrays (background, per-pixel variance, the change test's noise
+    from the reference and the camera noise variance there, the noise window's buffered frames and the pending
+    window's arrays) and the fixed-size models (noise sums and table, shadow
     histograms), in bytes."""
     est = pipe.noise_estimator
     held = est.held    # a refresh window being processed beside the frame path
     window = _arrays_bytes(est._buffer) + (0 if held is None else held.nbytes)
     table = pipe.noise.table   # waits for that refresh
-    per_pixel = pipe.background.background.nbytes + (0 if pipe.pixel_variance is None else pipe.pixel_variance.nbytes)
+    per_pixel = _arrays_bytes([pipe.background.background, pipe.pixel_variance, pipe._base, pipe._camera_variance])
     if est._pending is not None and est._pending.gi_frame is not None:   # the window being processed
         window += _arrays_bytes(est._pending.gi_frame.f_locals.values())
     fixed = _arrays_bytes([est._w, est._s, est._m, table, pipe.shadow._hist_g, pipe.shadow._hist_kr,
