@@ -28,8 +28,9 @@ once.
   learned shadow direction), from the same row-run components, in OpenCV's label order;
 * :func:`shadow_side_split` -- :func:`~.geometry.shadow_side_split`: the two column walks of the rotated masks,
   all columns together row by row, on the box around candidates and change;
-* :func:`window_moments`, :func:`window_rejects` -- the scene noise windows' per-pixel statistics and static
-  test (:class:`~.scene_noise.SceneNoiseEstimator`) in one pass each;
+* :func:`window_moments`, :func:`window_rejects`, :func:`binned_median` -- the scene noise windows' per-pixel
+  statistics and static test (:class:`~.scene_noise.SceneNoiseEstimator`) in one pass each, and the per-bin
+  medians of the first estimate by a counting sort;
 * :func:`bilinear_lookup` -- :meth:`~.scene_shadow.SceneShadowModel._lookup` (the learned shadow ratios at the
   tested pixels' colours) in one pass over the rows (float64; numba's ``log`` is numpy's there).
 
@@ -62,7 +63,7 @@ def _inline(function):
 
 __all__ = ["AVAILABLE", "resolve_backend", "noise_sigmas", "base_variance", "change_statistic", "background_update",
            "shadow_side_split", "size_filter", "offset_sums", "bilinear_lookup", "window_moments", "window_rejects",
-           "warm_up"]
+           "binned_median", "warm_up"]
 
 LABEL_UNCHANGED, LABEL_SHADOW, LABEL_UNKNOWN, LABEL_CHANGE = 0, 50, 170, 255
 
@@ -509,6 +510,39 @@ def window_rejects(mean, var, slope, drift, bin_index, top, first, reject, half,
     return bad
 
 
+@_jit
+def _binned_median_kernel(index, values, bins, out):
+    """Per bin, the median of its values (NaN for an empty bin): the values grouped by bin (a counting sort),
+    each group sorted, the mean of its two middle values (the same order statistics as any sort gives)."""
+    counts = np.zeros(bins, np.int64)
+    for k in range(index.shape[0]):
+        counts[index[k]] += 1
+    starts = np.zeros(bins + 1, np.int64)
+    for b in range(bins):
+        starts[b + 1] = starts[b] + counts[b]
+    fill = starts[:bins].copy()
+    grouped = np.empty(values.shape[0], values.dtype)
+    for k in range(index.shape[0]):
+        b = index[k]
+        grouped[fill[b]] = values[k]
+        fill[b] += 1
+    half = values.dtype.type(0.5)
+    for b in range(bins):
+        n = counts[b]
+        if n == 0:
+            out[b] = np.nan
+            continue
+        part = np.sort(grouped[starts[b]:starts[b + 1]])
+        out[b] = half * (part[(n - 1) // 2] + part[n // 2])
+
+
+def binned_median(index, values, bins):
+    """:func:`~.scene_noise._binned_median` compiled: the same medians (float64 (bins,))."""
+    out = np.empty(int(bins), np.float64)
+    _binned_median_kernel(np.ascontiguousarray(index, np.int64), np.ascontiguousarray(values), int(bins), out)
+    return out
+
+
 # ------------------------------------------------------------------------------------------ shadow model
 @_jit
 def _bilinear_kernel(lit, table, grid, extent, eps, out):
@@ -592,6 +626,7 @@ def warm_up() -> float | None:
         for dtype in (np.uint8, np.uint16, np.float32):
             moments = window_moments(np.ones((4, 2, 2, 3), dtype), np.arange(4, dtype=np.float32) - 1.5, 255.0, 8)
             window_rejects(*moments, np.ones((3, 8)), 2.0, 2, 5.0, 255.0)
+        binned_median(np.zeros(3, np.int64), np.ones(3, np.float32), 2)
         _WARM["done"] = True
         _WARM["seconds"] = time.perf_counter() - t0
         return _WARM["seconds"]

@@ -448,7 +448,11 @@ def _compiled():
 
 
 def _binned_median(index: np.ndarray, values: np.ndarray, bins: int) -> np.ndarray:
-    """Median of ``values`` per integer bin ``index`` (NaN for empty bins), vectorised with one sort."""
+    """Median of ``values`` per integer bin ``index`` (NaN for empty bins), vectorised with one sort (compiled,
+    a counting sort by bin: :func:`~.kernels.binned_median`, the same medians)."""
+    compiled = _compiled()
+    if compiled is not None and values.dtype in (np.float32, np.float64):
+        return compiled.binned_median(index, values, bins)
     # values sorted within bins: sort by value, then a stable sort by bin (int16: a radix sort); the same
     # sorted values per bin as a lexsort on (index, value), three times faster
     order = np.argsort(values)
