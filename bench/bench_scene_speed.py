@@ -97,7 +97,7 @@ def state_bytes(pipe: VideoPipeline) -> dict:
     est = pipe.noise_estimator
     held = est.held    # a refresh window being processed beside the frame path
     window = _arrays_bytes(est._buffer) + (0 if held is None else held.nbytes)
-    table = pipe.noise.table   # waits for that refresh
+    table = pipe.noise.table
     per_pixel = _arrays_bytes([pipe.background.background, pipe.pixel_variance, pipe._base, pipe._camera_variance])
     if est._pending is not None and est._pending.gi_frame is not None:   # the window being processed
         window += _arrays_bytes(est._pending.gi_frame.f_locals.values())

@@ -16,7 +16,8 @@ pytestmark = pytest.mark.skipif(not kernels.AVAILABLE, reason="numba is not inst
 
 
 def _state(pipe: VideoPipeline) -> dict:
-    table = pipe.noise.table          # first: waits for a noise refresh running beside the frame path
+    pipe._join_refresh()              # first: a noise refresh running beside the frame path finishes
+    table = pipe.noise.table
     est, shadow, direction = pipe.noise_estimator, pipe.shadow, pipe.shadow_direction
     return {
         "background": pipe.background.background, "pixel_variance": pipe.pixel_variance, "gain": pipe.last_gain,

@@ -24,8 +24,8 @@ The pipeline also divides out a global per-channel gain per frame (camera auto-e
 current (:class:`~.background.SelfUpdatingBackground`) and each pixel's own extra variance (leaves in wind), and
 refreshes the scene noise model every ``refresh_windows`` windows. The noise windows are processed over the seven
 frames after each (``SceneNoiseEstimator(amortise=True)``); the window a refresh reads, and the refresh, run in a
-worker thread beside the frame path, waited for when the next frame needs the noise (the same model from the
-same frame as when done in line).
+worker thread beside the frame path, and the refreshed model applies from the ``noise_window``-th frame after the
+one that started it (waited for there if not yet done: a fixed frame, so every run gives the same labels).
 """
 from __future__ import annotations
 
@@ -507,6 +507,8 @@ class VideoPipeline:
         self._noise: TabulatedNoise | None = None
         self._encoded_noise: SceneNoise | None = None
         self._refresh_job = None     # a noise refresh running beside the frame path (concurrent.futures.Future)
+        self._refresh_ready = None   # its models, once finished, until they are due
+        self._refresh_due = None     # the frame (stats.frames) from which they apply
         self.reference_frames = 1.0
         self.pixel_variance: np.ndarray | None = None
         self._detector = None
@@ -623,7 +625,7 @@ class VideoPipeline:
         encoded = self.encoded(frame)
         roi = self._roi_for(encoded.shape)
         reference = self.background.background
-        self._finish_refresh()   # a refresh started at the previous frame: its model from this frame on
+        self._finish_refresh()   # a refresh started ``window`` frames ago: its model from this frame on
         if self._detector is None and self.detector_choice != "scene":
             self._detector = self._make_detector()
         sigma_ref = sigma_img = None
@@ -693,9 +695,11 @@ class VideoPipeline:
         self.noise_estimator.hold_sync = self.noise_estimator.amortise
         updated = self.noise_estimator.update(self._noise_input(encoded, roi))
         if self.noise_estimator.held is not None:
-            # the window a refresh reads is processed beside the frame path; the next frame (or any read of
-            # the noise) waits for it, so the refreshed model applies from the same frame as when done here
+            # the window a refresh reads is processed beside the frame path; its model applies from the
+            # ``window``-th frame after this one (waited for there if not done: a fixed frame, so the same
+            # models on the same frames in every run)
             self._refresh_job = _refresh_worker().submit(self._refresh_noise)
+            self._refresh_due = self.stats.frames + self.noise_estimator.window
         elif updated and self.noise_estimator.windows % self.refresh_windows == 0:
             self.encoded_noise, self.noise = self._noise_models()   # keep the noise model current (thesis 6.2.1)
             self._detector = None
@@ -712,36 +716,52 @@ class VideoPipeline:
         self.noise_estimator.process_held()
         return self._noise_models()
 
-    def _finish_refresh(self) -> None:
+    def _join_refresh(self) -> None:
+        """Wait for a noise refresh running beside the frame path to finish (its model is kept, not applied:
+        it applies at its due frame)."""
         job, self._refresh_job = self._refresh_job, None
         if job is not None:
-            self._encoded_noise, self._noise = job.result()
-            self._detector = None
+            self._refresh_ready = job.result()
+
+    def _finish_refresh(self) -> None:
+        """Apply a noise refresh once it is due: ``window`` frames after the frame that started it (the worker
+        has those frames' intervals to finish; the frames between only buffer frames for the next window, so
+        nothing else touches the estimator meanwhile). The frame it applies from is fixed, so every run of the
+        same frames uses the same models on the same frames, whatever the worker's timing."""
+        if self._refresh_job is None and self._refresh_ready is None:
+            return
+        if self._refresh_due is not None and self.stats.frames < self._refresh_due:
+            return
+        self._join_refresh()
+        self._encoded_noise, self._noise = self._refresh_ready
+        self._refresh_ready = self._refresh_due = None
+        self._detector = None
 
     @property
     def noise(self) -> TabulatedNoise | None:
-        """The linear-domain noise model detection uses (a pending refresh is waited for)."""
-        self._finish_refresh()
+        """The linear-domain noise model detection uses now (a refresh running beside the frame path applies
+        from its due frame)."""
         return self._noise
 
     @noise.setter
     def noise(self, value) -> None:
-        self._finish_refresh()
+        self._join_refresh()           # a model set from outside replaces a pending refresh
+        self._refresh_ready = self._refresh_due = None
         self._noise = value
 
     @property
     def encoded_noise(self) -> SceneNoise | None:
-        """The scene noise model on encoded values (a pending refresh is waited for)."""
-        self._finish_refresh()
+        """The scene noise model on encoded values now (as :attr:`noise`)."""
         return self._encoded_noise
 
     @encoded_noise.setter
     def encoded_noise(self, value) -> None:
-        self._finish_refresh()
+        self._join_refresh()
+        self._refresh_ready = self._refresh_due = None
         self._encoded_noise = value
 
-    def __getstate__(self) -> dict:   # copy / pickle: a pending refresh is finished first
-        self._finish_refresh()
+    def __getstate__(self) -> dict:   # copy / pickle: a running refresh is waited for, its model kept pending
+        self._join_refresh()
         return self.__dict__.copy()
 
     def _comparison_base(self, reference: np.ndarray) -> np.ndarray:

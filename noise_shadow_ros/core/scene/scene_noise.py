@@ -231,7 +231,8 @@ class SceneNoiseEstimator:
         ``amortise``); None: none.
     hold_sync : with ``sync_every``, such a window is not processed by :meth:`update` but held
         (:attr:`held`) for the caller to process with :meth:`process_held`, e.g. beside the frame path; until
-        then the caller must not call :meth:`update` again.
+        that is done, :meth:`update` may only buffer frames (fewer than ``window`` more: the next window must
+        not complete).
     """
 
     def __init__(
