@@ -12,6 +12,11 @@ and replay's ``decision_steps: hull`` in the lab calibration):
 ``hull`` (:func:`hull_fill`)
     shadow pixels inside the convex hull of a change blob become change: an object's own dark parts (windows,
     tyres, a dark panel) lie within its outline, its cast shadow beside it.
+``shadow_line`` (:func:`shadow_line_test`)
+    the chart-free path's shadow test on the changed pixels' rows: the share of direct light ``n`` on the
+    reference colour's shadow line (4.13) fitted by weighted least squares, its residual tested against the noise
+    at the shadowed value, the reference's and the line model's error (chi-square, 2 dof); compiled
+    (:func:`~.kernels.shadow_line_rows`) for either calibration source's noise and lines.
 ``below_umbra`` (:func:`below_umbra`)
     a changed pixel darker than its umbra (the fitted share of direct light ``n`` clipped at 0) is shadow when it is
     the umbra's colour at a lower level, ``I = a B r`` with ``a`` in (0, 1] -- the dual-illumination model (4.12)
@@ -39,6 +44,7 @@ __all__ = ["DECISION_STEPS", "MASK_STEPS", "fill_enclosed_holes", "hull_fill", "
 DECISION_STEPS = {
     "enclosed_holes": "holes of the change mask not touching the border, up to a share of the image, filled",
     "hull": "shadow pixels inside the convex hull of a change blob become change",
+    "shadow_line": "a changed pixel on its reference colour's shadow line within the noise is shadow (4.13)",
     "below_umbra": "a pixel darker than its umbra with the umbra's colour is shadow (contact shadow)",
     "shadow_side": "the far end of a swept-in shadow-like run along the learned shadow direction stays shadow",
 }
