@@ -701,8 +701,10 @@ class VideoPipeline:
             self._refresh_job = _refresh_worker().submit(self._refresh_noise)
             self._refresh_due = self.stats.frames + self.noise_estimator.window
         elif updated and self.noise_estimator.windows % self.refresh_windows == 0:
-            self.encoded_noise, self.noise = self._noise_models()   # keep the noise model current (thesis 6.2.1)
-            self._detector = None
+            # keep the noise model current (thesis 6.2.1): refreshed here, applied from the same frame as a
+            # refresh run beside the frame path
+            self._refresh_ready = self._noise_models()
+            self._refresh_due = self.stats.frames + self.noise_estimator.window
         self.stats.frames += 1
         self.stats.seconds_detection += time.perf_counter() - t0
         return labels
