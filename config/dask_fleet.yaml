@@ -1,11 +1,24 @@
 # Dask settings for `noise-shadow fleet-replay` on a cluster of your own: the LocalCluster uses the same
-# (noise_shadow_ros/fleet.py: SCHEDULER_CONFIG, WORKER_ENV; test/test_fleet.py checks they agree).
+# (noise_shadow_ros/fleet.py: DASK_CONFIG, WORKER_ENV; test/test_fleet.py checks they agree).
 # Point the scheduler's and every worker's Dask at it:
 #   DASK_CONFIG=config/dask_fleet.yaml dask scheduler ...      DASK_CONFIG=config/dask_fleet.yaml dask worker ...
 distributed:
   scheduler:
     # a worker is handed only the task it runs, so a worker that dies costs no other task an attempt
     worker-saturation: 1.0
+  worker:
+    # no statistical profiler (it samples the task's stack every 10 ms, taking the GIL from it), and the
+    # nanny's memory poll every 1 s instead of 100 ms
+    profile:
+      enabled: false
+    memory:
+      monitor-interval: 1s
+  admin:
+    # the worker's process monitor and event-loop tick less often (500 ms and 20 ms by default)
+    system-monitor:
+      interval: 2s
+    tick:
+      interval: 200ms
   nanny:
     pre-spawn-environ:
       # one thread per pool: one task per worker process, as many processes as cores

@@ -7,11 +7,14 @@ Every *job* is one input with its configuration:
     overrides): the job is :func:`noise_shadow_ros.replay.replay_bag`, exactly what ``noise-shadow replay BAG
     --config PARAMS.yaml --out OUT.mcap`` runs, into ``OUT/<job>/replay.mcap`` with the summary (per-frame
     lines included) in ``OUT/<job>/scores.json``;
-``scene`` mode
-    a CDnet-layout folder (``input/``, ``groundtruth/``, ``temporalROI.txt``) or a bag's image topic, chart-free
-    (no profiles): the job is the ``noise-shadow video`` command (:mod:`noise_shadow_ros.cli.video`) into
-    ``OUT/<job>/labels/``, scored with :func:`noise_shadow_ros.core.evaluate.evaluate_folders` when the folder
-    has ``groundtruth/`` (as ``noise-shadow evaluate`` does).
+``scene`` mode (chart-free: no profiles)
+    a CDnet-layout folder (``input/``, ``groundtruth/``, ``temporalROI.txt``): the job is the ``noise-shadow
+    video`` command (:mod:`noise_shadow_ros.cli.video`) into ``OUT/<job>/labels/``, scored with
+    :func:`noise_shadow_ros.core.evaluate.evaluate_folders` when the folder has ``groundtruth/`` (as
+    ``noise-shadow evaluate`` does); a bag: the node's scene calibration (``calibration_source: scene``; the
+    scene options become the node's ``transfer``, ``confidence``, ``change_confidence`` and ``warmup_frames``)
+    through ``replay_bag`` as in replay mode, scored against the bag's truth topic when it has one. (A params
+    file with ``calibration_source: scene`` in replay mode is the same.)
 
 **One Dask task per job.** A job's state is built from its own first frames (replay: the reference is the mean
 of the first ``reference_frames`` frames and the detector's tables are built on it; scene mode: the scene
@@ -46,8 +49,10 @@ import shutil
 import socket
 import sys
 import tempfile
+import threading
 import time
 import uuid
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
@@ -66,6 +71,9 @@ __all__ = [
     "compare_reports",
     "format_report",
     "write_report",
+    "load_report",
+    "write_text",
+    "read_text",
 ]
 
 REPORT_FORMAT = "noise_shadow_ros fleet report 1"
@@ -79,13 +87,30 @@ SINGLE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_N
 #: in a plain process. With the mmap threshold at glibc's maximum (32 MiB) it runs as fast as in a plain one.
 WORKER_ENV = {**SINGLE_THREAD_ENV, "MALLOC_TRIM_THRESHOLD_": "268435456",
               "MALLOC_MMAP_THRESHOLD_": "33554432"}
-#: The scheduler's settings for a fleet: a worker holds only the task it runs (Dask's default 1.1 sends a
-#: one-thread worker a second task to queue, and a worker that dies then costs that task an attempt too).
-#: For a scheduler of your own: ``DASK_DISTRIBUTED__SCHEDULER__WORKER_SATURATION=1.0 dask scheduler``.
-SCHEDULER_CONFIG = {"distributed.scheduler.worker-saturation": 1.0}
+#: Dask's settings for a fleet (the LocalCluster's; ``config/dask_fleet.yaml`` for a cluster of your own):
+#:
+#: * ``worker-saturation`` 1.0: a worker holds only the task it runs (Dask's default 1.1 sends a one-thread
+#:   worker a second task to queue, and a worker that dies then costs that task an attempt too);
+#: * the worker's statistical profiler off and its monitors slower: by default a worker samples the running
+#:   task's stack every 10 ms (``distributed.worker.profile``), measures the process every 500 ms
+#:   (``admin.system-monitor``), ticks its event loop every 20 ms (``admin.tick``) and the nanny polls its memory
+#:   every 100 ms (``worker.memory.monitor-interval``). Each takes the GIL from the task: measured on a 640x480
+#:   replay (``bench/bench_fleet.py``), the task thread's own CPU time per frame was 8 % higher and the worker's
+#:   other threads added 1.3-1.5 ms CPU per frame (7 %), with these settings 0.1 ms. (Dask's dashboard then has
+#:   no profile page; the task stream, progress and memory pages are unchanged.)
+DASK_CONFIG = {
+    "distributed.scheduler.worker-saturation": 1.0,
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.admin.tick.interval": "200ms",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
 #: Options of ``noise-shadow video`` a scene-mode job may set (name -> type), as the command's flags.
 SCENE_OPTIONS: dict[str, type | tuple] = {"transfer": str, "confidence": (int, float),
                                           "change_confidence": (int, float), "calibration": int, "method": str}
+#: A scene option -> the ``detection_node`` parameter it is for a bag in scene mode (the node's scene calibration).
+SCENE_NODE_PARAMETERS = {"transfer": "transfer", "confidence": "confidence", "change_confidence": "change_confidence",
+                         "calibration": "warmup_frames"}
 _MANIFEST_KEYS = {"bag", "cdnet", "name", "config", "scene", "topic", "truth_topic", "node", "compression"}
 _GLOB = "*?["
 
@@ -210,8 +235,21 @@ def make_job(source: str, *, name: str, config: str | os.PathLike | None = None,
             raise FleetError(f"{where}: {exc}") from None
         return FleetJob(name, str(source), kind, "replay", parameters, str(config), topic, truth_topic, node,
                         compression)
-    return FleetJob(name, str(source), kind, "scene", _scene_argv(scene, where), "", topic, truth_topic, node,
-                    compression)
+    options = _scene_argv(scene, where)
+    if kind == "bag":
+        # a bag in scene mode is the node's scene calibration (calibration_source: scene), replayed and scored
+        # against the bag's truth topic exactly as `noise-shadow replay` with such a params file does
+        if "method" in options:
+            raise FleetError(f"{where}: scene option 'method' is for CDnet folders (noise-shadow video); a bag in "
+                             f"scene mode runs the node's scene calibration (calibration_source: scene)")
+        parameters = {"calibration_source": "scene",
+                      **{SCENE_NODE_PARAMETERS[key]: value for key, value in options.items()}}
+        try:
+            DetectionConfig.from_parameters(parameters)
+        except ValueError as exc:
+            raise FleetError(f"{where}: {exc}") from None
+        return FleetJob(name, str(source), kind, "scene", parameters, "", topic, truth_topic, node, compression)
+    return FleetJob(name, str(source), kind, "scene", options, "", topic, truth_topic, node, compression)
 
 
 def _job_names(sources: Sequence[str]) -> list[str]:
@@ -351,22 +389,147 @@ def _staged(source: str):
         shutil.rmtree(folder, ignore_errors=True)
 
 
-def _labels_digest_bag(bag: Path, topic: str) -> str:
-    """SHA-256 of the labels topic: every image's header, geometry, encoding and pixels, in order.
+#: fsspec protocols of object stores: an object becomes visible only once its upload is complete, so a file is
+#: uploaded to its final key directly (a PUT is atomic per object); any other remote filesystem gets a temporary
+#: name and a rename (``fs.mv``).
+OBJECT_STORES = frozenset({"s3", "s3a", "gs", "gcs", "abfs", "az", "adl", "oss", "r2"})
+
+
+def _local_path(target: str) -> Path | None:
+    """The local path of ``target`` (a path or a ``file://`` URL), or None for any other URL."""
+    target = str(target)
+    if not _is_url(target):
+        return Path(target)
+    if target.startswith("file://"):
+        import fsspec
+
+        return Path(fsspec.core.url_to_fs(target)[1])
+    return None
+
+
+def _join(base: str, *parts: str) -> str:
+    return "/".join([str(base).rstrip("/"), *parts])
+
+
+def _put_file(local: Path, target: str) -> None:
+    """Copy the local file ``local`` to ``target`` (path or fsspec URL) atomically where the filesystem allows:
+    a local path by a temporary name in the same folder and a rename, an object store by one upload to the
+    final key, any other fsspec filesystem by an upload to a temporary name and a move."""
+    path = _local_path(target)
+    if path is not None:
+        from noise_shadow_ros.core.profile_io import atomic_write_bytes
+
+        atomic_write_bytes(path, local.read_bytes())
+        return
+    import fsspec
+
+    fs, key = fsspec.core.url_to_fs(target)
+    parent = key.rsplit("/", 1)[0] if "/" in key else ""
+    protocols = {fs.protocol} if isinstance(fs.protocol, str) else set(fs.protocol)
+    if parent:
+        fs.makedirs(parent, exist_ok=True)
+    if protocols & OBJECT_STORES:
+        fs.put_file(str(local), key)
+        return
+    partial = f"{parent}/.partial-{uuid.uuid4().hex[:8]}-{key.rsplit('/', 1)[-1]}" if parent else \
+        f".partial-{uuid.uuid4().hex[:8]}-{key}"
+    try:
+        fs.put_file(str(local), partial)
+        fs.mv(partial, key)
+    except BaseException:
+        with contextlib.suppress(Exception):
+            fs.rm(partial)
+        raise
+
+
+def write_text(target: str | os.PathLike, text: str) -> str:
+    """``text`` (UTF-8) to ``target``, a path or an fsspec URL, atomically where the filesystem allows
+    (:func:`_put_file`). Returns ``target`` as a string."""
+    path = _local_path(str(target))
+    if path is not None:
+        from noise_shadow_ros.core.profile_io import atomic_write_text
+
+        atomic_write_text(path, text)
+        return str(target)
+    with tempfile.TemporaryDirectory(prefix="noise_shadow_fleet_") as folder:
+        local = Path(folder) / "upload"
+        local.write_text(text, encoding="utf-8")
+        _put_file(local, str(target))
+    return str(target)
+
+
+def read_text(source: str | os.PathLike) -> str:
+    """The UTF-8 text of a path or fsspec URL."""
+    path = _local_path(str(source))
+    if path is not None:
+        return path.read_text(encoding="utf-8")
+    import fsspec
+
+    with fsspec.open(str(source), "rt", encoding="utf-8") as handle:
+        return handle.read()
+
+
+@contextlib.contextmanager
+def _job_output(out_dir: str, name: str):
+    """``(folder, publish)`` for a job's outputs. A local ``out_dir`` (a path or ``file://``): the folder is
+    ``out_dir/name`` itself (each output is written there under a temporary name and renamed) and ``publish``
+    does nothing. A remote URL: the folder is a local temporary one, and ``publish(result)`` uploads every
+    file in it to ``out_dir/name/...`` (:func:`_put_file`) and points the result's ``out`` at the URL; the
+    temporary folder is removed afterwards."""
+    local = _local_path(out_dir)
+    if local is not None:
+        folder = local / name
+        folder.mkdir(parents=True, exist_ok=True)
+        yield folder, lambda result: None
+        return
+    folder = Path(tempfile.mkdtemp(prefix="noise_shadow_fleet_out_"))
+    target = _join(out_dir, name)
+
+    def publish(result: dict) -> None:
+        files = sorted(p for p in folder.rglob("*") if p.is_file() and not p.name.startswith(".partial-"))
+        # scores.json last: a reader that sees it finds the job's other outputs complete
+        for path in sorted(files, key=lambda p: p.name == "scores.json"):
+            _put_file(path, _join(target, *path.relative_to(folder).parts))
+        if result.get("out"):
+            result["out"] = _join(target, *Path(result["out"]).relative_to(folder).parts)
+
+    try:
+        yield folder, publish
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+class _LabelsDigest:
+    """SHA-256 of a replay's labels: every image's header, geometry, encoding and pixels, in order.
 
     Over the decoded fields, not the serialised bytes: ``rclpy.serialization`` leaves the CDR alignment padding
-    uninitialised, so two runs with equal labels write messages that differ in one or two padding bytes."""
+    uninitialised, so two runs with equal labels write messages that differ in one or two padding bytes. Fed as
+    the replay writes (``replay_bag(on_outputs=...)``), or from a bag (:func:`_labels_digest_bag`)."""
+
+    def __init__(self):
+        self._sha = hashlib.sha256()
+
+    def add(self, msg) -> None:
+        self._sha.update(json.dumps([msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id,
+                                     msg.height, msg.width, msg.encoding, msg.is_bigendian, msg.step]).encode())
+        self._sha.update(bytes(msg.data))
+
+    def on_outputs(self, frame, images: Mapping) -> None:
+        self.add(images["labels"])
+
+    def hexdigest(self) -> str:
+        return self._sha.hexdigest()
+
+
+def _labels_digest_bag(bag: Path, topic: str) -> str:
+    """:class:`_LabelsDigest` of the labels topic of a bag already written."""
     from noise_shadow_ros.ros.bag import BagReader
 
-    digest = hashlib.sha256()
+    digest = _LabelsDigest()
     with BagReader(bag) as reader:
         if topic in reader.topics:
             for m in reader.messages([topic]):
-                msg = m.message()
-                digest.update(json.dumps([msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id,
-                                          msg.height, msg.width, msg.encoding, msg.is_bigendian,
-                                          msg.step]).encode())
-                digest.update(bytes(msg.data))
+                digest.add(m.message())
     return digest.hexdigest()
 
 
@@ -377,16 +540,72 @@ def _labels_digest_folder(folder: Path) -> str:
     return digest.hexdigest()
 
 
-def _replay(job: FleetJob, local: Path, out: Path) -> dict:
+PROGRESS_TOPIC = "noise_shadow_fleet_progress"
+
+
+def progress_topic(out_dir: str) -> str:
+    """The Dask event topic a fleet's tasks report their frames on (one per output folder)."""
+    return f"{PROGRESS_TOPIC}:{out_dir}"
+
+
+class _FrameReporter:
+    """A running job's frames, sent to the client as Dask events (``Worker.log_event`` on
+    :func:`progress_topic`): ``{"job", "total", "done"}`` when the job starts, at most every ``interval``
+    seconds while it runs, and when it ends. Outside a Dask worker (a serial run) it does nothing."""
+
+    def __init__(self, out_dir: str, job: str, total: int | None, interval: float = 0.25):
+        try:
+            from distributed import get_worker
+
+            self._worker = get_worker()
+        except (ImportError, ValueError):  # not in a worker
+            self._worker = None
+        self.topic, self.job, self.total, self.interval = progress_topic(out_dir), job, total, interval
+        self.done, self._sent = 0, 0.0
+        self._send()
+
+    def _send(self) -> None:
+        if self._worker is not None:
+            self._sent = time.monotonic()
+            self._worker.log_event(self.topic, {"job": self.job, "total": self.total, "done": self.done})
+
+    def frame(self, _frame=None) -> None:
+        self.done += 1
+        if time.monotonic() - self._sent >= self.interval:
+            self._send()
+
+    def finish(self, done: int | None = None) -> None:
+        if done is not None:
+            self.done = done
+        self._send()
+
+
+def _bag_frames(bag: Path, topic: str) -> int | None:
+    """Messages on ``topic`` by the bag's statistics (the progress bar's total), or None."""
+    from noise_shadow_ros.ros.bag import BagReader
+
+    try:
+        with warnings.catch_warnings(), BagReader(bag) as reader:
+            warnings.simplefilter("ignore")
+            info = reader.topic_info().get(topic)
+        return info.message_count if info is not None else None
+    except Exception:  # replay_bag reports the bag's own problem
+        return None
+
+
+def _replay(job: FleetJob, local: Path, out: Path, out_dir: str = "") -> dict:
     from noise_shadow_ros.core.profile_io import atomic_write_text
     from noise_shadow_ros.replay import DetectionConfig, replay_bag
 
     config = DetectionConfig.from_parameters(job.parameters)
     target = out / "replay.mcap"
     partial = out / f".partial-{os.getpid()}-{uuid.uuid4().hex[:8]}-replay.mcap"
+    digest = _LabelsDigest()  # as the labels are written: reading the output bag again cost 10 % of a replay
+    frames = _FrameReporter(out_dir, job.name, _bag_frames(local, job.topic))
     try:
         report = replay_bag(local, config, partial, topic=job.topic, truth_topic=job.truth_topic, node=job.node,
-                            compression=job.compression)
+                            compression=job.compression, on_outputs=digest.on_outputs, progress=frames.frame)
+        frames.finish(len(report.frames))
         os.replace(partial, target)  # a worker that dies mid-bag leaves a partial file, never a short replay.mcap
     finally:
         if partial.exists():
@@ -403,21 +622,25 @@ def _replay(job: FleetJob, local: Path, out: Path) -> dict:
         "reference_frames": report.reference_frames, "skipped": dict(report.skipped),
         "process_s": report.process_s, "wall_s": report.wall_s, "setup_s": report.setup_s,
         "counts": dataclasses.asdict(report.total) if report.total is not None else None,
-        "labels_sha256": _labels_digest_bag(target, f"{report.node}/labels"),
+        "labels_sha256": digest.hexdigest(),
         "out": str(target),
     }
 
 
-def _scene(job: FleetJob, local: Path, out: Path) -> dict:
+def _scene(job: FleetJob, local: Path, out: Path, out_dir: str = "") -> dict:
     from noise_shadow_ros.core.evaluate import evaluate_folders
     from noise_shadow_ros.core.profile_io import atomic_write_text
 
     source = f"{local}:{job.topic}" if job.kind == "bag" else str(local)
     args = _video_args(source, out, job.parameters, job.name)
     stdout = io.StringIO()
+    # the video command has no per-frame hook: its frames are reported when it ends
+    frames = _FrameReporter(out_dir, job.name, sum(1 for p in (local / "input").iterdir() if p.is_file())
+                            if (local / "input").is_dir() else None)
     with contextlib.redirect_stdout(stdout):
         args.func(args)  # the `noise-shadow video` command
     summary = json.loads(stdout.getvalue().strip().splitlines()[-1])
+    frames.finish(int(summary["frames"]))
     counts = None
     if job.kind == "cdnet" and (local / "groundtruth").is_dir():
         total, info = evaluate_folders(out, local)
@@ -437,18 +660,19 @@ def _scene(job: FleetJob, local: Path, out: Path) -> dict:
 def run_job(job: FleetJob, out_dir: str) -> dict:
     """Replay one job into ``out_dir/<job name>/`` (on a worker). Never raises for the job's own failure: the
     result says ``status: failed`` with the error in one line (a worker that dies is the scheduler's business)."""
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), time.thread_time()
     _single_threaded()
     result: dict[str, Any] = {"name": job.name, "source": job.source, "kind": job.kind, "mode": job.mode,
                               "config_file": job.config_file, "host": socket.gethostname(), "pid": os.getpid()}
-    out = Path(out_dir) / job.name
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        with _staged(job.source) as local:
-            result.update(_replay(job, local, out) if job.mode == "replay" else _scene(job, local, out))
+        with _staged(job.source) as local, _job_output(str(out_dir), job.name) as (out, publish):
+            result.update(_replay(job, local, out, str(out_dir)) if job.kind == "bag"
+                          else _scene(job, local, out, str(out_dir)))
+            publish(result)
     except (Exception, SystemExit) as exc:  # the CLI's CommandError, BagError, a profile's ValueError, ...
         result.update(status="failed", error=_one_line(exc))
     result["task_s"] = time.perf_counter() - started
+    result["task_cpu_s"] = time.thread_time() - cpu  # this thread's CPU time: the robust figure on a busy machine
     return result
 
 
@@ -458,16 +682,18 @@ def _failed(job: FleetJob, error: str) -> dict:
 
 
 # ------------------------------------------------------------------------------------------ the client
-def start_local_cluster(workers: int | None = None, *, dashboard: bool = True):
+def start_local_cluster(workers: int | None = None, *, dashboard: bool = True, dask_config: Mapping | None = None):
     """A ``LocalCluster`` on loopback only: ``workers`` processes (default: the CPU count) under nannies, one
-    thread each, thread pools at one thread; Dask's dashboard on 127.0.0.1 (or none)."""
+    thread each, thread pools at one thread, :data:`DASK_CONFIG` (``dask_config`` overrides keys of it); Dask's
+    dashboard on 127.0.0.1 (or none)."""
     import dask
     from distributed import LocalCluster
 
     workers = int(os.cpu_count() or 1) if workers is None else int(workers)
     if workers < 1:
         raise FleetError(f"--workers must be >= 1, got {workers}")
-    with dask.config.set({**SCHEDULER_CONFIG, "distributed.nanny.pre-spawn-environ": dict(WORKER_ENV)}), \
+    settings = {**DASK_CONFIG, **(dask_config or {}), "distributed.nanny.pre-spawn-environ": dict(WORKER_ENV)}
+    with dask.config.set(settings), \
             _environ_kept():
         # without the dashboard the scheduler still serves its health/metrics routes: on a free loopback port
         return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
@@ -501,27 +727,66 @@ def _environ_kept():
 
 
 class _ProgressBar:
-    """A one-line progress bar on a terminal (a line per job otherwise), and the dashboard's address."""
+    """A one-line progress bar of frames on a terminal (stderr), redrawn in place: the share of the fleet done
+    (each job counts by its frames done / its frames), frames done of those announced so far (``+`` while
+    some jobs have not started), jobs done and failed, the fleet's frames/s and the time. Its
+    :meth:`frames` takes the tasks' progress events (:class:`_FrameReporter`), calling it takes a job's result.
+    Use it only on a terminal: the command gives none with ``--json`` or when stderr is not one."""
 
-    def __init__(self, total: int, stream=None, width: int = 28):
-        self.total, self.done, self.failed, self.width = total, 0, 0, width
+    def __init__(self, total: int, stream=None, width: int = 28, min_interval: float = 0.1):
+        self.total, self.done, self.failed, self.width, self.min_interval = total, 0, 0, width, min_interval
         self.stream = stream or sys.stderr
-        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
         self.started = time.perf_counter()
+        self.jobs: dict[str, list] = {}  # name -> [done, total, finished]
+        self._lock = threading.Lock()
+        self._drawn = 0.0
+
+    def frames(self, event: Mapping) -> None:
+        with self._lock:
+            state = self.jobs.setdefault(str(event.get("job")), [0, None, False])
+            if not state[2]:
+                state[0] = max(state[0], int(event.get("done") or 0))
+                state[1] = event.get("total") if event.get("total") is not None else state[1]
+            self._draw()
 
     def __call__(self, result: dict) -> None:
-        self.done += 1
-        self.failed += result.get("status") != "ok"
-        filled = round(self.width * self.done / max(self.total, 1))
-        bar = "#" * filled + "-" * (self.width - filled)
-        what = result["status"] if result.get("status") != "ok" else f"{result.get('input_frames', 0)} frames"
-        line = (f"[{bar}] {self.done}/{self.total} jobs, {self.failed} failed, "
-                f"{time.perf_counter() - self.started:.1f} s  {result['name']}: {what}")
-        if self.tty:
-            end = "\n" if self.done == self.total else ""
-            self.stream.write("\r\033[K" + line + end)
-        else:
-            self.stream.write(line + "\n")
+        with self._lock:
+            self.done += 1
+            self.failed += result.get("status") != "ok"
+            state = self.jobs.setdefault(result["name"], [0, None, False])
+            frames = result.get("input_frames")
+            if frames is not None:
+                state[0] = state[1] = int(frames)
+            elif state[1] is None:  # failed before its frames were counted
+                state[1] = state[0]
+            state[2] = True
+            self._draw(force=True)
+
+    def fraction(self) -> float:
+        share = 0.0
+        for done, total, finished in self.jobs.values():
+            share += 1.0 if finished else (min(1.0, done / total) if total else 0.0)
+        return share / max(self.total, 1)
+
+    def line(self) -> str:
+        fraction = self.fraction()
+        filled = round(self.width * fraction)
+        frames = sum(s[0] for s in self.jobs.values())
+        known = sum(s[1] or 0 for s in self.jobs.values())
+        more = "+" if len(self.jobs) < self.total or any(s[1] is None for s in self.jobs.values()) else ""
+        seconds = time.perf_counter() - self.started
+        rate = frames / seconds if seconds > 0 else 0.0
+        return (f"[{'#' * filled}{'-' * (self.width - filled)}] {100 * fraction:3.0f} %  {frames}/{known}{more} "
+                f"frames, {self.done}/{self.total} jobs ({self.failed} failed), {rate:.1f} frames/s, "
+                f"{seconds:.1f} s")
+
+    def _draw(self, force: bool = False) -> None:
+        now = time.perf_counter()
+        if not force and now - self._drawn < self.min_interval:
+            return
+        self._drawn = now
+        end = "\n" if self.done == self.total else ""
+        self.stream.write("\r\033[K" + self.line() + end)
         self.stream.flush()
 
 
@@ -540,20 +805,24 @@ def _input_size(source: str) -> int:
 
 def run_fleet(jobs: Sequence[FleetJob], out_dir: str | os.PathLike, *, client=None, scheduler: str | None = None,
               workers: int | None = None, dashboard: bool = True, progress: Callable[[dict], None] | None = None,
-              log: Callable[[str], None] | None = None, task: Callable[[FleetJob, str], dict] = run_job) -> dict:
+              frame_progress: Callable[[dict], None] | None = None, log: Callable[[str], None] | None = None,
+              task: Callable[[FleetJob, str], dict] = run_job) -> dict:
     """Run ``jobs`` on a Dask cluster and return the :func:`fleet_report` (not yet compared or written).
 
     ``client``: an existing ``distributed.Client`` (left open); else ``scheduler`` (an address such as
     ``tcp://10.0.0.5:8786``) is connected to, or a :func:`start_local_cluster` of ``workers`` is started, and
-    closed at the end. ``progress`` is called with every job's result as it arrives, ``log`` with the dashboard
-    line. ``task`` is what runs on the workers (:func:`run_job`).
+    closed at the end. ``progress`` is called with every job's result as it arrives, ``frame_progress`` (from
+    the client's event loop thread) with the running jobs' ``{"job", "total", "done"}`` frame counts as the
+    workers send them (:class:`_FrameReporter`), ``log`` with the dashboard line. ``task`` is what runs on the workers (:func:`run_job`).
     """
     from distributed import Client, as_completed
     from distributed.scheduler import KilledWorker
 
     jobs = list(jobs)
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = str(out_dir)
+    local_out = _local_path(out_dir)
+    if local_out is not None:
+        local_out.mkdir(parents=True, exist_ok=True)
     cluster = None
     own = client is None
     started = time.perf_counter()
@@ -582,6 +851,8 @@ def run_fleet(jobs: Sequence[FleetJob], out_dir: str | os.PathLike, *, client=No
         if log:
             log(f"Dask scheduler {cluster_info['scheduler']} with {cluster_info['workers']} worker(s); dashboard: "
                 f"{cluster_info['dashboard'] or 'off'}")
+        if frame_progress:
+            client.subscribe_topic(progress_topic(out_dir), lambda event: frame_progress(event[1]))
         submitted = time.perf_counter()
         token = uuid.uuid4().hex[:8]
         # Larger inputs first (the longest jobs start early, the short ones fill the tail), and no more jobs
@@ -618,6 +889,9 @@ def run_fleet(jobs: Sequence[FleetJob], out_dir: str | os.PathLike, *, client=No
                 progress(result)
         wall = time.perf_counter() - submitted
     finally:
+        if frame_progress:
+            with contextlib.suppress(Exception):
+                client.unsubscribe_topic(progress_topic(out_dir))
         if own:
             client.close()
             if cluster is not None:
@@ -779,26 +1053,26 @@ def format_report(report: dict) -> str:
     return "\n".join(lines)
 
 
-def write_report(report: dict, path: str | os.PathLike) -> tuple[Path, Path]:
-    """``path`` (JSON) and the table beside it (``.txt``), atomically."""
-    from noise_shadow_ros.core.profile_io import atomic_write_text
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    table = path.with_suffix(".txt")
-    atomic_write_text(path, _json(report))
-    atomic_write_text(table, format_report(report) + "\n")
+def write_report(report: dict, path: str | os.PathLike) -> tuple[str, str]:
+    """``path`` (JSON; a path or an fsspec URL) and the table beside it (``.txt``), each atomically where the
+    filesystem allows (:func:`write_text`)."""
+    path = str(path)
+    table = (path[:-len(".json")] if path.endswith(".json") else path) + ".txt"
+    write_text(path, _json(report))
+    write_text(table, format_report(report) + "\n")
     return path, table
 
 
 def load_report(path: str | os.PathLike) -> dict:
-    path = Path(path)
+    """A report written by :func:`write_report` (a path or an fsspec URL)."""
     try:
-        report = json.loads(path.read_text(encoding="utf-8"))
+        report = json.loads(read_text(path))
     except FileNotFoundError:
         raise FleetError(f"no such report: '{path}'") from None
-    except (OSError, json.JSONDecodeError) as exc:
-        raise FleetError(f"{path}: not a readable JSON report ({exc})") from None
+    except ImportError as exc:
+        raise FleetError(f"{path}: {_one_line(exc)}") from None
+    except (OSError, ValueError) as exc:
+        raise FleetError(f"{path}: not a readable JSON report ({_one_line(exc)})") from None
     if not isinstance(report, dict):
         raise FleetError(f"{path}: not a fleet report")
     return report

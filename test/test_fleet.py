@@ -5,6 +5,7 @@ Dask process left behind."""
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import os
 import shutil
@@ -117,14 +118,36 @@ def test_the_local_cluster_listens_on_loopback_only_one_thread_per_worker(client
     assert os.environ.get("MALLOC_MMAP_THRESHOLD_") is None  # the nanny's write into this process undone
 
 
+def _flat(document: dict, prefix: str = "") -> dict:
+    out = {}
+    for key, value in document.items():
+        if isinstance(value, dict) and key != "pre-spawn-environ":
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
 def test_the_shipped_dask_config_for_clusters_is_the_local_clusters(tmp_path):
     import yaml
 
     document = yaml.safe_load((Path(__file__).resolve().parents[1] / "config" / "dask_fleet.yaml").read_text())
-    spawn = document["distributed"]["nanny"]["pre-spawn-environ"]
+    flat = _flat(document)
+    spawn = flat.pop("distributed.nanny.pre-spawn-environ")
     assert {k: str(v) for k, v in spawn.items()} == fleet.WORKER_ENV
-    assert document["distributed"]["scheduler"]["worker-saturation"] == \
-        fleet.SCHEDULER_CONFIG["distributed.scheduler.worker-saturation"]
+    assert flat == fleet.DASK_CONFIG
+
+
+def test_the_workers_run_without_the_profiler_and_with_slow_monitors(client):
+    """The settings reach the worker processes (the nanny hands its config on), so the task is not sampled."""
+    import dask
+
+    def settings(dask_worker):
+        return {key: dask.config.get(key) for key in fleet.DASK_CONFIG}, dask_worker.periodic_callbacks.keys()
+
+    for got, callbacks in client.run(settings).values():
+        assert got == fleet.DASK_CONFIG
+        assert "profile" not in callbacks and "profile-cycle" not in callbacks
 
 
 def _topic_bytes(bag: Path, node: str = "/detection_node") -> dict[str, list]:
@@ -167,9 +190,15 @@ jobs:
 """)
     jobs = fleet.load_manifest(manifest)
     assert [j.name for j in jobs] == ["cam1__small", "cam2__wide", "small_limited", "via_fsspec"]
-    seen = []
-    report = fleet.run_fleet(jobs, tmp_path / "out", client=client, progress=seen.append)
+    seen, events = [], []
+    report = fleet.run_fleet(jobs, tmp_path / "out", client=client, progress=seen.append,
+                             frame_progress=events.append)
     assert sorted(r["name"] for r in seen) == sorted(j.name for j in jobs)
+    # every job's frames reached the client as they were replayed: the bag's count first, then its frames
+    for job in jobs:
+        mine = [e for e in events if e["job"] == job.name]
+        assert mine and mine[0]["done"] == 0 and {e["total"] for e in mine} == {5}, mine
+        assert [e["done"] for e in mine] == sorted(e["done"] for e in mine) and mine[-1]["done"] == 5
     rows = {r["name"]: r for r in report["jobs"]}
     assert all(r["status"] == "ok" for r in rows.values()), rows
     assert all(r["pid"] != os.getpid() for r in rows.values())  # ran on the workers
@@ -190,6 +219,10 @@ jobs:
         assert row["f_measure"] == pytest.approx(serial.total.f_measure)
         assert row["shadow_as_change"] == pytest.approx(serial.total.shadow_as_change / serial.total.shadow_pixels)
         assert (row["input_frames"], row["processed"]) == (len(serial.frames), serial.processed)
+        # the digest taken as the labels were written is that of the labels in the bag, and of serial's
+        assert row["labels_sha256"] == fleet._labels_digest_bag(tmp_path / f"serial_{name}.mcap",
+                                                                "/detection_node/labels")
+        assert 0 < row["task_cpu_s"] <= row["task_s"] + 0.05
         scores = json.loads((tmp_path / "out" / name / "scores.json").read_text())
         assert scores["scores"]["counts"] == row["counts"] and len(scores["per_frame"]) == len(serial.frames)
         totals = serial.total if totals is None else totals + serial.total
@@ -201,8 +234,8 @@ jobs:
     assert overall["f_measure"] == pytest.approx(totals.f_measure)
     assert not list((tmp_path / "out").rglob(".partial-*"))
     path, table = fleet.write_report(report, tmp_path / "out" / "report.json")
-    assert json.loads(path.read_text())["overall"]["processed"] == 12
-    text = table.read_text()
+    assert json.loads(Path(path).read_text())["overall"]["processed"] == 12
+    text = Path(table).read_text()
     assert "cam2__wide" in text and f"{totals.f_measure:.3f}" in text
 
 
@@ -278,6 +311,57 @@ def test_a_worker_dying_mid_bag_loses_only_its_task_which_is_retried(inputs, tmp
         assert _topic_bytes(tmp_path / "again" / "steady" / "replay.mcap") == serial
 
 
+def test_outputs_go_to_an_fsspec_url_atomically_and_equal_serial(inputs, tmp_path):
+    """``--out memory://...``: every job's files uploaded under the URL (to a temporary name, then moved: no
+    partial object is ever visible), the report beside them, and a previous report read back from the URL.
+    fsspec's memory filesystem lives in one process, so this cluster's 2 workers are threads of this one."""
+    import fsspec
+
+    fs = fsspec.filesystem("memory")
+    url = "memory://fleet_test_out/run1"
+    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None,
+                                       scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})  # inproc:// comms
+    moves = []
+    original_mv = type(fs).mv
+
+    def spy_mv(self, path1, path2, **kwargs):
+        moves.append((path1, path2, self.exists(path2)))  # the final name does not exist before the move
+        return original_mv(self, path1, path2, **kwargs)
+
+    try:
+        with distributed.Client(cluster, set_as_default=False) as c, \
+                pytest.MonkeyPatch.context() as mp:
+            mp.setattr(type(fs), "mv", spy_mv)
+            jobs = [fleet.make_job(str(inputs["small"]), name="small", config=inputs["likelihood"]),
+                    fleet.make_job(str(inputs["corrupt"]), name="corrupt", config=inputs["likelihood"])]
+            report = fleet.run_fleet(jobs, url, client=c)
+        rows = {r["name"]: r for r in report["jobs"]}
+        assert rows["small"]["status"] == "ok" and rows["corrupt"]["status"] == "failed"
+        assert rows["small"]["out"] == f"{url}/small/replay.mcap"
+        assert sorted(fs.ls("/fleet_test_out/run1/small", detail=False)) == \
+            ["/fleet_test_out/run1/small/replay.mcap", "/fleet_test_out/run1/small/scores.json"]
+        assert not fs.exists("/fleet_test_out/run1/corrupt")  # a failed job uploads nothing
+        assert [(Path(a).name.startswith(".partial-"), Path(b).name, existed) for a, b, existed in moves] == \
+            [(True, "replay.mcap", False), (True, "scores.json", False)]  # scores.json last
+        local = tmp_path / "downloaded.mcap"
+        fs.get("/fleet_test_out/run1/small/replay.mcap", str(local))
+        _serial(inputs["small"], inputs["likelihood"], tmp_path / "serial.mcap")
+        assert _topic_bytes(local) == _topic_bytes(tmp_path / "serial.mcap")
+        scores = json.loads(fs.cat("/fleet_test_out/run1/small/scores.json"))
+        assert scores["scores"]["counts"] == rows["small"]["counts"]
+
+        path, table = fleet.write_report(report, f"{url}/report.json")
+        assert (path, table) == (f"{url}/report.json", f"{url}/report.txt")
+        assert fleet.load_report(path)["overall"]["ok"] == 1
+        assert fs.cat("/fleet_test_out/run1/report.txt").decode().startswith("job")
+        assert not [p for p in fs.find("/fleet_test_out") if ".partial-" in p]
+        with pytest.raises(fleet.FleetError, match="no such report"):
+            fleet.load_report("memory://fleet_test_out/absent.json")
+    finally:
+        cluster.close()
+        fs.rm("/fleet_test_out", recursive=True)
+
+
 def _cdnet_folder(root: Path, frames: int = 12) -> Path:
     from noise_shadow_ros.sim import shadows_scene
     from noise_shadow_ros.sim.writer import write_scene
@@ -308,6 +392,38 @@ def test_scene_mode_on_a_cdnet_folder_equals_the_video_command(tmp_path, client,
     total, info = evaluate_folders(tmp_path / "serial", folder)
     assert info["frames_scored"] == 4  # the temporal ROI 9..12
     assert row["counts"]["frames"] == 4 and row["f_measure"] == pytest.approx(total.f_measure)
+
+
+def test_scene_mode_on_a_bag_is_the_nodes_scene_calibration_scored_and_equal_to_serial(tmp_path, client):
+    """A bag in scene mode (``scene:`` options, or a params file with ``calibration_source: scene``) is replayed
+    with the node's scene calibration and scored against the bag's truth topic, equal to serial replay."""
+    bag = make_bags.make_scene_bag(tmp_path / "scene.mcap", reference_frames=4, frames=8, size=(96, 72))
+    params = _write(tmp_path / "scene.yaml", "/**/detection_node:\n  ros__parameters:\n"
+                    "    calibration_source: scene\n    warmup_frames: 8\n    confidence: 2.5\n")
+    manifest = _write(tmp_path / "fleet.yaml", f"""\
+jobs:
+  - bag: {bag}
+    name: by_options
+    scene: {{calibration: 8, confidence: 2.5}}
+  - bag: {bag}
+    name: by_params
+    config: {params}
+""")
+    jobs = fleet.load_manifest(manifest)
+    assert [j.mode for j in jobs] == ["scene", "replay"]
+    assert jobs[0].parameters == {"calibration_source": "scene", "warmup_frames": 8, "confidence": 2.5}
+    report = fleet.run_fleet(jobs, tmp_path / "out", client=client)
+    serial = _serial(bag, params, tmp_path / "serial.mcap")
+    assert serial.processed == 4 and serial.reference_frames == 8 and serial.total.frames == 4
+    theirs = _topic_bytes(tmp_path / "serial.mcap")
+    for row in report["jobs"]:
+        assert row["status"] == "ok", row["error"]
+        assert (row["processed"], row["reference_frames"]) == (4, 8)
+        assert _topic_bytes(tmp_path / "out" / row["name"] / "replay.mcap") == theirs, row["name"]
+        assert row["counts"] == {k: getattr(serial.total, k) for k in row["counts"]}
+        assert row["f_measure"] == pytest.approx(serial.total.f_measure)
+        assert row["shadow_as_change"] == pytest.approx(serial.total.shadow_as_change / serial.total.shadow_pixels)
+    assert report["overall"]["scored_frames"] == 8
 
 
 # ------------------------------------------------------------------------------------------ no cluster
@@ -342,6 +458,31 @@ def test_compare_reports_finds_regressions_and_changed_labels():
         fleet.compare_reports(current, {"format": "something else"})
 
 
+class _Terminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_the_progress_bar_counts_frames_of_running_jobs_and_finished_jobs():
+    stream = _Terminal()
+    bar = fleet._ProgressBar(4, stream=stream, width=20, min_interval=0.0)
+    bar.frames({"job": "a", "total": 100, "done": 0})
+    bar.frames({"job": "a", "total": 100, "done": 50})
+    bar.frames({"job": "b", "total": None, "done": 7})  # a CDnet folder of unknown length: no share yet
+    assert bar.fraction() == pytest.approx(0.5 / 4)
+    assert "[##------------------]  12 %  57/100+ frames, 0/4 jobs (0 failed)" in bar.line()
+    bar({"name": "a", "status": "ok", "input_frames": 100})
+    bar.frames({"job": "a", "total": 100, "done": 60})  # late event of a finished job: ignored
+    bar({"name": "c", "status": "failed"})
+    assert bar.fraction() == pytest.approx(2 / 4)
+    assert "107/100+ frames, 2/4 jobs (1 failed)" in bar.line()
+    bar({"name": "b", "status": "ok", "input_frames": 9})
+    bar({"name": "d", "status": "ok", "input_frames": 1})
+    assert bar.line().startswith("[####################] 100 %  110/110 frames, 4/4 jobs (1 failed)")
+    text = stream.getvalue()
+    assert text.count("\r\033[K") == 8 and text.endswith("\n") and text.count("\n") == 1  # one line, redrawn
+
+
 @pytest.mark.parametrize("body, match", [
     ("jobs: []\n", "'jobs' must be a non-empty list"),
     ("jobs:\n  - bag: {small}\n    config: {likelihood}\n    colour: red\n", r"unknown key\(s\) \['colour'\]"),
@@ -352,6 +493,8 @@ def test_compare_reports_finds_regressions_and_changed_labels():
     ("jobs:\n  - cdnet: {cdnet}\n    config: {likelihood}\n", "scene mode"),
     ("jobs:\n  - bag: {small}\n    scene: {{gain: 2}}\n", "unknown scene option 'gain'"),
     ("jobs:\n  - bag: {small}\n    scene: {{method: magic}}\n", "invalid choice"),
+    ("jobs:\n  - bag: {small}\n    scene: {{method: detector}}\n", "'method' is for CDnet folders"),
+    ("jobs:\n  - bag: {small}\n    scene: {{calibration: 4}}\n", "warmup_frames"),
     ("jobs:\n  - bag: {small}\n    config: {root}/absent.yaml\n", "does not exist"),
     ("jobs:\n  - bag: {small}\n    config: {likelihood}\n  - bag: {small}\n    config: {limited}\n",
      "two jobs are named 'small'"),
@@ -378,7 +521,8 @@ def test_cli_runs_its_own_local_cluster_compares_and_leaves_no_process(inputs, t
     assert code == 1  # cam1__small regressed against the (made-up) previous F of 0.999
     assert "regression: cam1__small" in captured.out and "cam2__wide" in captured.out
     assert "regression: cam2__wide" not in captured.out
-    assert "2/2 jobs" in captured.err and "with 2 worker(s); dashboard: off" in captured.err
+    assert "with 2 worker(s); dashboard: off" in captured.err
+    assert "frames/s" not in captured.err  # no progress bar: stderr is not a terminal
     report = json.loads((tmp_path / "out" / "report.json").read_text())
     assert report["overall"]["ok"] == 2 and report["cluster"]["workers"] == 2
     assert (tmp_path / "out" / "report.txt").read_text().startswith("job")

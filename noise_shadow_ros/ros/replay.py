@@ -177,7 +177,7 @@ def _image_topics(reader) -> list[str]:
 def replay_bag(bag: str | os.PathLike, config: DetectionConfig, out: str | os.PathLike, *,
                topic: str = "/camera/image_raw", truth_topic: str | None = "/ground_truth/labels",
                node: str = NODE_NAME, overwrite: bool = True, with_input: bool = False,
-               compression: str = "zstd", progress=None) -> ReplayReport:
+               compression: str = "zstd", progress=None, on_outputs=None) -> ReplayReport:
     """Run the detection node's core over ``topic`` of ``bag`` and write its outputs to the bag ``out``.
 
     Parameters
@@ -203,6 +203,9 @@ def replay_bag(bag: str | os.PathLike, config: DetectionConfig, out: str | os.Pa
         Chunk compression of ``out`` (zstd: smallest; lz4 and none: faster to write).
     progress : callable, optional
         Called with each :class:`FrameReport`.
+    on_outputs : callable, optional
+        Called with each processed frame's :class:`FrameReport` and its output images (name -> the
+        ``sensor_msgs/Image`` as written), e.g. to digest the labels without reading ``out`` again.
 
     Raises
     ------
@@ -333,8 +336,11 @@ def replay_bag(bag: str | os.PathLike, config: DetectionConfig, out: str | os.Pa
                 frame.fraction_change = result.stats["fraction_change"]
                 frame.fraction_shadow = result.stats["fraction_shadow"]
                 log_ns = message.log_time_ns
-                for name, image in output_images(msg, result, encoding=encoding).items():
+                images = output_images(msg, result, encoding=encoding)
+                for name, image in images.items():
                     writer.write(out_topics[name], serialize_message(image), log_ns)
+                if on_outputs:
+                    on_outputs(frame, images)
                 writer.write(f"{node}/{FRAME_STATS}", serialize_message(frame_stats_status(node, msg, result)),
                              log_ns)
                 if truth_topic:
