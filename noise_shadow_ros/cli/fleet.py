@@ -11,7 +11,9 @@ input goes through ``noise-shadow video`` (chart-free). A manifest gives each in
 and ``DIR/<job>/scores.json``, then ``DIR/report.json`` and ``DIR/report.txt`` (frames, frames/s, F,
 shadow-as-change per job and overall; with ``--against``, the changes and regressions).
 
-Without ``--scheduler`` a LocalCluster of ``--workers`` processes (default: the CPU count) on 127.0.0.1.
+Without ``--scheduler`` a LocalCluster of ``--workers`` processes (default: the CPU count) on 127.0.0.1. ``DIR``
+(and ``--report``, ``--against``) may be an fsspec URL (``s3://bucket/run``; the workers upload their outputs).
+On a terminal a progress bar of frames (stderr); none with ``--json`` or when stderr is not a terminal.
 
 Exit status: 0 every job ok and no regression; 1 a job failed (its error is in the report; the others ran) or
 regressed; 2 a user error (bad manifest, input, params file, unreachable scheduler), nothing run.
@@ -36,7 +38,8 @@ def register(subparsers) -> None:
     mode.add_argument("--scene", action="store_true", help="scene mode (chart-free, noise-shadow video) for every "
                                                            "INPUT")
     parser.add_argument("--out", required=True, metavar="DIR",
-                        help="output folder, writable by every worker (DIR/<job>/...)")
+                        help="output folder or fsspec URL (s3://bucket/run), writable by every worker "
+                             "(DIR/<job>/...)")
     parser.add_argument("--report", metavar="PATH", help="report JSON (default DIR/report.json; table beside it)")
     parser.add_argument("--against", metavar="REPORT.json", help="a previous report: show changes and regressions")
     parser.add_argument("--tolerance", type=float, default=0.005,
@@ -79,7 +82,8 @@ def run(args) -> int:
                                           topic=args.topic, truth_topic=args.truth_topic, node=args.node)
     except fleet.FleetError as exc:
         raise CommandError(str(exc)) from None
-    quiet = args.json
+    # a bar of frames on a terminal; nothing with --json or when stderr is not a terminal (a log, CI)
+    bar = None if args.json or not sys.stderr.isatty() else fleet._ProgressBar(len(jobs))
 
     def log(line: str) -> None:
         print(line, file=sys.stderr)
@@ -87,8 +91,8 @@ def run(args) -> int:
     print(f"{len(jobs)} job(s) -> {args.out}", file=sys.stderr)
     try:
         report = fleet.run_fleet(jobs, args.out, scheduler=args.scheduler, workers=args.workers,
-                                 dashboard=not args.no_dashboard, log=log,
-                                 progress=None if quiet else fleet._ProgressBar(len(jobs)))
+                                 dashboard=not args.no_dashboard, log=log, progress=bar,
+                                 frame_progress=bar.frames if bar else None)
     except fleet.FleetError as exc:
         raise CommandError(str(exc)) from None
     if previous is not None:
