@@ -736,13 +736,14 @@ class _ProgressBar:
     def __init__(self, total: int, stream=None, width: int = 28, min_interval: float = 0.1):
         self.total, self.done, self.failed, self.width, self.min_interval = total, 0, 0, width, min_interval
         self.stream = stream or sys.stderr
-        self.started = time.perf_counter()
+        self.started: float | None = None  # the first job's start (the cluster's start-up is not in frames/s)
         self.jobs: dict[str, list] = {}  # name -> [done, total, finished]
         self._lock = threading.Lock()
         self._drawn = 0.0
 
     def frames(self, event: Mapping) -> None:
         with self._lock:
+            self.started = self.started or time.perf_counter()
             state = self.jobs.setdefault(str(event.get("job")), [0, None, False])
             if not state[2]:
                 state[0] = max(state[0], int(event.get("done") or 0))
@@ -751,6 +752,7 @@ class _ProgressBar:
 
     def __call__(self, result: dict) -> None:
         with self._lock:
+            self.started = self.started or time.perf_counter()
             self.done += 1
             self.failed += result.get("status") != "ok"
             state = self.jobs.setdefault(result["name"], [0, None, False])
@@ -774,7 +776,7 @@ class _ProgressBar:
         frames = sum(s[0] for s in self.jobs.values())
         known = sum(s[1] or 0 for s in self.jobs.values())
         more = "+" if len(self.jobs) < self.total or any(s[1] is None for s in self.jobs.values()) else ""
-        seconds = time.perf_counter() - self.started
+        seconds = time.perf_counter() - (self.started or time.perf_counter())
         rate = frames / seconds if seconds > 0 else 0.0
         return (f"[{'#' * filled}{'-' * (self.width - filled)}] {100 * fraction:3.0f} %  {frames}/{known}{more} "
                 f"frames, {self.done}/{self.total} jobs ({self.failed} failed), {rate:.1f} frames/s, "
