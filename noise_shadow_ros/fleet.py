@@ -25,15 +25,17 @@ is the bag: a camera-day is many bags (``ros2 bag record --max-bag-duration``), 
 
 The client (:func:`run_fleet`) starts a ``LocalCluster`` on loopback (processes, one thread each, BLAS /
 OpenMP / numba / OpenCV threads 1) unless it is given a scheduler address, submits the jobs, prints the
-dashboard address and a progress bar, and gathers the small per-job results (counts, timings, a SHA-256 of the
-labels) into one report (:func:`fleet_report`, :func:`format_report`), compared with a previous one
+dashboard address and a progress bar of frames (the tasks send their frame counts as Dask events), and
+gathers the small per-job results (counts, timings, a SHA-256 of the labels) into one report (:func:`fleet_report`, :func:`format_report`), compared with a previous one
 (:func:`compare_reports`). A job that raises is reported with its error and the others go on; a worker that
 dies mid-job loses that job only: the scheduler gives it to another worker (Dask's
 ``distributed.scheduler.allowed-failures``, 3 by default, then the job is reported as failed).
 
 Inputs may be fsspec URLs (``s3://bucket/bags/*.mcap`` with ``s3fs`` installed on the workers, ``file://``,
 ...): each worker copies its bag to a local temporary folder first. Outputs go to a path every worker and the
-client can write (shared storage); the report is written by the client.
+client can write (shared storage), or to an fsspec URL: the worker writes the job locally and uploads each file
+when it is done (:func:`_job_output`, atomically where the filesystem allows: :func:`_put_file`); the report
+is written by the client the same way (:func:`write_report`).
 """
 from __future__ import annotations
 
