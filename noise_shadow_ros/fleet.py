@@ -418,10 +418,18 @@ def _put_file(local: Path, target: str) -> None:
     a local path by a temporary name in the same folder and a rename, an object store by one upload to the
     final key, any other fsspec filesystem by an upload to a temporary name and a move."""
     path = _local_path(target)
-    if path is not None:
-        from noise_shadow_ros.core.profile_io import atomic_write_bytes
-
-        atomic_write_bytes(path, local.read_bytes())
+    if path is not None:  # streamed (a bag may be large), fsync'd and renamed, as profile_io.atomic_write_bytes
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, partial = tempfile.mkstemp(prefix=f".partial-{path.name}.", dir=path.parent)
+        try:
+            with os.fdopen(fd, "wb") as handle, open(local, "rb") as source:
+                shutil.copyfileobj(source, handle, 1 << 20)
+                handle.flush()
+                os.fsync(handle.fileno())
+            os.replace(partial, path)
+        except BaseException:
+            Path(partial).unlink(missing_ok=True)
+            raise
         return
     import fsspec
 

@@ -458,6 +458,43 @@ def test_compare_reports_finds_regressions_and_changed_labels():
         fleet.compare_reports(current, {"format": "something else"})
 
 
+def test_put_file_uploads_to_the_final_key_on_an_object_store_and_renames_elsewhere(tmp_path):
+    """An object store (here a memory filesystem registered as ``s3``, no network) gets one upload to the final
+    key (a PUT is atomic per object); a local path gets a temporary name and a rename, a URL of another
+    filesystem a temporary name and a move. Nothing partial is left."""
+    import fsspec
+    from fsspec.implementations.memory import MemoryFileSystem
+
+    class FakeS3(MemoryFileSystem):
+        protocol = ("s3",)
+        store, pseudo_dirs = {}, [""]  # its own objects, not memory://'s
+
+    calls = []
+
+    class Spy(FakeS3):
+        def put_file(self, lpath, rpath, **kwargs):
+            calls.append(("put", rpath))
+            return super().put_file(lpath, rpath, **kwargs)
+
+        def mv(self, path1, path2, **kwargs):
+            calls.append(("mv", path2))
+            return super().mv(path1, path2, **kwargs)
+
+    source = tmp_path / "source.bin"
+    source.write_bytes(b"\x00\x01" * 50_000)
+    real = fsspec.core.url_to_fs
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(fsspec.core, "url_to_fs", lambda url, **kw: (Spy(), url.split("://", 1)[1])
+                   if url.startswith("s3://") else real(url, **kw))
+        fleet._put_file(source, "s3://bucket/run/job/replay.mcap")
+    assert calls == [("put", "bucket/run/job/replay.mcap")]  # no temporary object, no copy
+    assert Spy().cat("bucket/run/job/replay.mcap") == source.read_bytes()
+    fleet._put_file(source, str(tmp_path / "local" / "a.bin"))
+    fleet._put_file(source, f"file://{tmp_path}/local/b.bin")
+    assert sorted(p.name for p in (tmp_path / "local").iterdir()) == ["a.bin", "b.bin"]
+    assert (tmp_path / "local" / "b.bin").read_bytes() == source.read_bytes()
+
+
 class _Terminal(io.StringIO):
     def isatty(self):
         return True
