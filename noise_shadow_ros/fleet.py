@@ -96,10 +96,11 @@ WORKER_ENV = {**SINGLE_THREAD_ENV, "MALLOC_TRIM_THRESHOLD_": "268435456",
 #: * the worker's statistical profiler off and its monitors slower: by default a worker samples the running
 #:   task's stack every 10 ms (``distributed.worker.profile``), measures the process every 500 ms
 #:   (``admin.system-monitor``), ticks its event loop every 20 ms (``admin.tick``) and the nanny polls its memory
-#:   every 100 ms (``worker.memory.monitor-interval``). Each takes the GIL from the task: measured on a 640x480
-#:   replay (``bench/bench_fleet.py``), the task thread's own CPU time per frame was 8 % higher and the worker's
-#:   other threads added 1.3-1.5 ms CPU per frame (7 %), with these settings 0.1 ms. (Dask's dashboard then has
-#:   no profile page; the task stream, progress and memory pages are unchanged.)
+#:   every 100 ms (``worker.memory.monitor-interval``), each taking CPU and the GIL beside the task. Measured on
+#:   640x480 bags (``bench/bench_fleet.py --dask-defaults``, CPU time per frame of ~25 ms): the worker process
+#:   spent 3.2 ms per frame outside the task thread with Dask's defaults, 0.7 ms with these, and the client's
+#:   process (scheduler, nannies) 133 ms per bag, 52 ms with these. (Dask's dashboard then has no profile page;
+#:   the task stream, progress and memory pages are unchanged.)
 DASK_CONFIG = {
     "distributed.scheduler.worker-saturation": 1.0,
     "distributed.worker.profile.enabled": False,
