@@ -332,8 +332,10 @@ def test_outputs_go_to_an_fsspec_url_atomically_and_equal_serial(inputs, tmp_pat
         with distributed.Client(cluster, set_as_default=False) as c, \
                 pytest.MonkeyPatch.context() as mp:
             mp.setattr(type(fs), "mv", spy_mv)
+            folder = _cdnet_folder(tmp_path / "cdnet" / "sim")
             jobs = [fleet.make_job(str(inputs["small"]), name="small", config=inputs["likelihood"]),
-                    fleet.make_job(str(inputs["corrupt"]), name="corrupt", config=inputs["likelihood"])]
+                    fleet.make_job(str(inputs["corrupt"]), name="corrupt", config=inputs["likelihood"]),
+                    fleet.make_job(str(folder), name="cdnet", scene={"calibration": 8})]
             report = fleet.run_fleet(jobs, url, client=c)
         rows = {r["name"]: r for r in report["jobs"]}
         assert rows["small"]["status"] == "ok" and rows["corrupt"]["status"] == "failed"
@@ -341,8 +343,15 @@ def test_outputs_go_to_an_fsspec_url_atomically_and_equal_serial(inputs, tmp_pat
         assert sorted(fs.ls("/fleet_test_out/run1/small", detail=False)) == \
             ["/fleet_test_out/run1/small/replay.mcap", "/fleet_test_out/run1/small/scores.json"]
         assert not fs.exists("/fleet_test_out/run1/corrupt")  # a failed job uploads nothing
-        assert [(Path(a).name.startswith(".partial-"), Path(b).name, existed) for a, b, existed in moves] == \
-            [(True, "replay.mcap", False), (True, "scores.json", False)]  # scores.json last
+        small_moves = [(Path(a).name.startswith(".partial-"), Path(b).name, existed) for a, b, existed in moves
+                       if "/small/" in b]
+        assert small_moves == [(True, "replay.mcap", False), (True, "scores.json", False)]  # scores.json last
+        # a CDnet folder's labels/ uploaded whole: the same PNGs the worker made (its digest), scored
+        assert rows["cdnet"]["status"] == "ok" and rows["cdnet"]["out"] == f"{url}/cdnet/labels"
+        fs.get("/fleet_test_out/run1/cdnet/labels/", str(tmp_path / "labels") + "/", recursive=True)
+        assert len(list((tmp_path / "labels").glob("*.png"))) == 12
+        assert fleet._labels_digest_folder(tmp_path / "labels") == rows["cdnet"]["labels_sha256"]
+        assert rows["cdnet"]["counts"]["frames"] == 4 and fs.exists("/fleet_test_out/run1/cdnet/scores.json")
         local = tmp_path / "downloaded.mcap"
         fs.get("/fleet_test_out/run1/small/replay.mcap", str(local))
         _serial(inputs["small"], inputs["likelihood"], tmp_path / "serial.mcap")
@@ -352,7 +361,7 @@ def test_outputs_go_to_an_fsspec_url_atomically_and_equal_serial(inputs, tmp_pat
 
         path, table = fleet.write_report(report, f"{url}/report.json")
         assert (path, table) == (f"{url}/report.json", f"{url}/report.txt")
-        assert fleet.load_report(path)["overall"]["ok"] == 1
+        assert fleet.load_report(path)["overall"]["ok"] == 2
         assert fs.cat("/fleet_test_out/run1/report.txt").decode().startswith("job")
         assert not [p for p in fs.find("/fleet_test_out") if ".partial-" in p]
         with pytest.raises(fleet.FleetError, match="no such report"):
