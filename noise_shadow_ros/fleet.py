@@ -642,8 +642,7 @@ def _scene(job: FleetJob, local: Path, out: Path, out_dir: str = "") -> dict:
     from noise_shadow_ros.core.evaluate import evaluate_folders
     from noise_shadow_ros.core.profile_io import atomic_write_text
 
-    source = f"{local}:{job.topic}" if job.kind == "bag" else str(local)
-    args = _video_args(source, out, job.parameters, job.name)
+    args = _video_args(str(local), out, job.parameters, job.name)  # a CDnet folder (a bag goes to _replay)
     stdout = io.StringIO()
     # the video command has no per-frame hook: its frames are reported when it ends
     frames = _FrameReporter(out_dir, job.name, sum(1 for p in (local / "input").iterdir() if p.is_file())
