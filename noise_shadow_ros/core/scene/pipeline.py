@@ -790,6 +790,31 @@ class VideoPipeline:
         self._base_band += 1
         return self._base
 
+    def comparison_state(self) -> dict:
+        """The change test's noise from the reference as kept between frames (:meth:`_comparison_base`), for a
+        saved state (:func:`~.state.save_scene_state`): a pipeline resumed from it labels the next frames as this
+        one does (recomputed whole instead, the bands not yet refreshed would differ)."""
+        if self._base is None or self._base_of is not self.background.background:
+            return {}
+        return {"comparison_base": self._base, "camera_variance": self._camera_variance,
+                "comparison_band": np.array(self._base_band), "comparison_key": np.array(self._base_key)}
+
+    def restore_comparison_state(self, state) -> None:
+        """Put back :meth:`comparison_state` (``state`` a mapping of arrays; without its keys nothing is done and
+        the comparison noise is computed whole at the next frame)."""
+        self._base = self._base_of = self._base_key = self._camera_variance = None
+        self._base_band = 0
+        if "comparison_base" not in state or self.background.background is None:
+            return
+        base = np.asarray(state["comparison_base"], np.float32)
+        if base.shape != self.background.background.shape:
+            return
+        self._base = base.copy()
+        self._camera_variance = np.asarray(state["camera_variance"], np.float32).copy()
+        self._base_band = int(state["comparison_band"])
+        self._base_key = tuple(float(v) for v in np.asarray(state["comparison_key"]))
+        self._base_of = self.background.background
+
     def _fused_input(self, encoded: np.ndarray) -> np.ndarray | None:
         """The transfer's table of linear values per 8-bit code when this frame can take the fused compiled pass
         (numba, 8-bit input, a tabulated noise model, no analysis details kept), else None."""

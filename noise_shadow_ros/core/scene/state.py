@@ -83,6 +83,7 @@ def save_scene_state(pipeline, folder: str | os.PathLike, camera: dict | None = 
         "direction_sum": direction._sum, "direction_sum2": direction._sum2,
         "direction_weight": np.array(direction._weight), "direction_frames": np.array(direction._frames),
     }
+    arrays.update(pipeline.comparison_state())   # the change test's noise, refreshed a band per frame
     buffer = io.BytesIO()
     np.savez(buffer, **arrays)
     written["state"] = atomic_write_bytes(folder / STATE_FILE, buffer.getvalue())
@@ -135,4 +136,5 @@ def load_scene_state(pipeline, folder: str | os.PathLike) -> None:
     direction._sum2 = np.asarray(state["direction_sum2"], dtype=float).copy()
     direction._weight = float(state["direction_weight"])
     direction._frames = float(state["direction_frames"])
+    pipeline.restore_comparison_state(state)     # absent (an older state): computed whole at the next frame
     pipeline._detector = None
