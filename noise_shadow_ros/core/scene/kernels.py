@@ -10,8 +10,6 @@ elementwise IEEE; a python float meeting a float32 array is a float32: NEP 50), 
 gain the memory traffic: the reference makes a full-frame temporary per operation, a kernel touches each pixel
 once.
 
-* :func:`noise_sigmas` -- both noise look-ups of :class:`~.transfer.TabulatedNoise` (reference and frame) in
-  one pass (for the crops that need them);
 * :func:`base_variance` -- the change test's noise from the reference (:func:`~.pipeline.comparison_base`:
   its temporal noise from the noise table times ``1 + 1/N``, the shake term from its gradient at the pixel's
   neighbours) for a band of rows (the pipeline refreshes one band per frame);
@@ -61,7 +59,7 @@ def _inline(function):
         return function
     return _njit(inline="always", nogil=True, error_model="numpy")(function)
 
-__all__ = ["AVAILABLE", "resolve_backend", "noise_sigmas", "base_variance", "change_statistic", "background_update",
+__all__ = ["AVAILABLE", "resolve_backend", "base_variance", "change_statistic", "background_update",
            "shadow_side_split", "size_filter", "offset_sums", "bilinear_lookup", "window_moments", "window_rejects",
            "binned_median", "warm_up"]
 
@@ -69,41 +67,6 @@ LABEL_UNCHANGED, LABEL_SHADOW, LABEL_UNKNOWN, LABEL_CHANGE = 0, 50, 170, 255
 
 
 # ------------------------------------------------------------------------------------------ change test
-@_inline
-def _sigma_at(table, scale, value, c):
-    """:meth:`~.transfer.TabulatedNoise.sigma_temporal` of one value: index = value * scale + 0.5, clipped to
-    the table, truncated."""
-    k = value * scale
-    k += np.float32(0.5)
-    top = np.float32(table.shape[1] - 1)
-    if k < np.float32(0.0):      # branches, not min/max (whose NaN handling costs 3x here)
-        k = np.float32(0.0)
-    if k > top:
-        k = top
-    return table[c, int(k)]
-
-
-@_jit
-def _sigma_kernel(table, scale, first, second, out_first, out_second):
-    """:func:`_sigma_at` of every channel of two images."""
-    h, w = first.shape[0], first.shape[1]
-    for y in range(h):
-        for x in range(w):
-            for c in range(3):
-                out_first[y, x, c] = _sigma_at(table, scale, first[y, x, c], c)
-                out_second[y, x, c] = _sigma_at(table, scale, second[y, x, c], c)
-
-
-def noise_sigmas(noise, reference, image):
-    """``(sigma_ref, sigma_img)`` (H, W, 3) float32 of a :class:`~.transfer.TabulatedNoise` at two float32
-    images: :func:`~.pipeline._noise_sigma` of each, in one pass."""
-    sigma_ref = np.empty(reference.shape, np.float32)
-    sigma_img = np.empty(image.shape, np.float32)
-    _sigma_kernel(noise.table, np.float32(noise._scale), np.ascontiguousarray(reference, np.float32),
-                  np.ascontiguousarray(image, np.float32), sigma_ref, sigma_img)
-    return sigma_ref, sigma_img
-
-
 @_inline
 def _reflect(i, n):
     """OpenCV's BORDER_REFLECT (numpy's ``symmetric`` pad): -1 -> 0, -2 -> 1, n -> n - 1, n + 1 -> n - 2."""
@@ -121,7 +84,8 @@ def _reflect(i, n):
 @_jit
 def _base_variance_kernel(reference, table, scale, ref_factor, jitter2, has_jitter, c1, c2, r0, r1, out, camera):
     """Rows ``r0:r1`` of the change test's noise from the reference (:func:`~.pipeline.comparison_base`) and of
-    the reference's camera noise variance (``camera``): its temporal noise from the table times ``1 + 1/N``, plus the shake term ``jitter^2 |grad B|^2`` from its
+    the reference's camera noise variance (``camera``): its temporal noise from the table times ``1 + 1/N``,
+    plus the shake term ``jitter^2 |grad B|^2`` from its
     gradient (:func:`~.pipeline.gradient`) at the pixel's neighbours, the border reflected."""
     h, w = reference.shape[0], reference.shape[1]
     zero = np.float32(0.0)
@@ -132,7 +96,7 @@ def _base_variance_kernel(reference, table, scale, ref_factor, jitter2, has_jitt
         for x in range(w):
             x1, x_1, x2, x_2 = _reflect(x + 1, w), _reflect(x - 1, w), _reflect(x + 2, w), _reflect(x - 2, w)
             for c in range(3):
-                k = reference[y, x, c] * scale   # _sigma_at, written out (a cached caller does not inline it)
+                k = reference[y, x, c] * scale   # TabulatedNoise.sigma_temporal's index, written out
                 k += half
                 if k < zero:
                     k = zero
@@ -607,7 +571,6 @@ def warm_up() -> float | None:
 
         noise = _Table()
         noise.table, noise._scale = table, 1.0
-        noise_sigmas(noise, image, image)
         codes = np.zeros((4, 5, 3), np.uint8)
         lut = np.ones((3, 256), np.float32)
         base = np.empty_like(image)
