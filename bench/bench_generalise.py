@@ -141,7 +141,22 @@ CHOICE_GRID: dict[str, dict] = {
     "scene model, hull + scene-share evidence": {"attached_evidence": "scene"},
     "scene model, no hull": {"hull": False},
     "scene model, no hull, no enclosed fill": {"hull": False, "enclosed_fraction": 0.0},
+    # the line's error from the spread the scene's umbra shows
+    "learned error": {"shadow_options": {"learned_error": True}},
+    "learned error, no hull, no enclosed fill": {"shadow_options": {"learned_error": True}, "hull": False,
+                                                 "enclosed_fraction": 0.0},
+    "learned error, hull + object evidence": {"shadow_options": {"learned_error": True},
+                                              "attached_evidence": "object"},
+    "learned error, hull + object evidence, no enclosed fill": {"shadow_options": {"learned_error": True},
+                                                                "attached_evidence": "object",
+                                                                "enclosed_fraction": 0.0},
+    "learned error, hull, no enclosed fill": {"shadow_options": {"learned_error": True}, "enclosed_fraction": 0.0},
 }
+
+# the entries before the learned error (its default since round 2) are scored as they were: without it
+for _name, _options in CHOICE_GRID.items():
+    if not _name.startswith("learned error"):
+        _options["shadow_options"] = {"learned_error": False, **_options.get("shadow_options", {})}
 
 
 #: what the report run scores: the defaults, and the choose half's pick by the rule where it was not adopted

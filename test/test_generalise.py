@@ -128,6 +128,51 @@ def test_neutral_model_learns_a_coloured_shadow_it_was_not_told_about():
         SceneShadowModel(umbra="median")
 
 
+def test_candidates_darker_than_the_histogram_s_range_do_not_become_the_umbra():
+    """CDnet highway's case: many dark grey object pixels (ratio 0.012-0.024, below the umbra histogram's range
+    with the neutral prior) and a smaller real shadow (ratio 0.35). They used to pile up in the first bin and
+    be taken for the umbra (clamped at min_ratio 0.03); they are not counted now, and the shadow is learned."""
+    rng = np.random.default_rng(4)
+    model = SceneShadowModel()
+    for _ in range(15):
+        bg = np.clip(rng.normal([120, 120, 120], 10, (80, 100, 3)), 40, 240).astype(np.float32)
+        img = bg.copy()
+        img[5:25, 10:40] = bg[5:25, 10:40] * 0.35                                     # 600 px of shadow
+        img[30:75, 5:95] = bg[30:75, 5:95] * rng.uniform(0.012, 0.024, (45, 90, 1))  # 4050 px of dark car
+        model.update((img + rng.normal(0, 0.3, img.shape)).astype(np.float32), bg)
+    np.testing.assert_allclose(model.shadow_ratio(np.array([120.0, 120.0, 120.0])), 0.35, rtol=0.1)
+
+
+def _spread_scene(model, spread, frames=12, seed=0):
+    """A 0.3 umbra (every channel) whose depth varies from pixel to pixel by ``spread`` (log, 1 sigma), as a
+    response curve other than the assumed one makes it vary with the surface, beside darker grey objects."""
+    rng = np.random.default_rng(seed)
+    for _ in range(frames):
+        bg = np.clip(rng.normal([110, 120, 125], 15, (80, 100, 3)), 20, 240).astype(np.float32)
+        img = bg.copy()
+        depth = 0.3 * np.exp(rng.normal(0.0, spread, (30, 60, 1)))
+        img[10:40, 20:80] = bg[10:40, 20:80] * depth
+        img[45:75, 10:90] = bg[45:75, 10:90] * rng.uniform(0.02, 0.2, (30, 80, 1))
+        model.update((img + rng.normal(0, 0.5, img.shape)).astype(np.float32), bg)
+    return model
+
+
+def test_learned_error_is_the_spread_the_scene_s_umbra_shows():
+    """learned_error (the default): the line's relative error grows with the spread of the umbra's depth the scene shows
+    (one-sided RMS below the peak: for a Gaussian spread about 0.6-1 sigma once the window cuts it), and stays
+    at the default where the umbra is uniform; the umbra itself is unchanged."""
+    colour = np.array([110.0, 120.0, 125.0])
+    plain = _spread_scene(SceneShadowModel(learned_error=False), 0.15)
+    spread = _spread_scene(SceneShadowModel(), 0.15)
+    uniform = _spread_scene(SceneShadowModel(), 0.0)
+    np.testing.assert_allclose(spread.shadow_ratio(colour), plain.shadow_ratio(colour), rtol=1e-9)
+    np.testing.assert_allclose(plain.shadow_ratio(colour)[1], 0.3, rtol=0.15)
+    e_plain, e_spread, e_uniform = (m.shadow_ratio_error(colour)[1] for m in (plain, spread, uniform))
+    assert e_plain < 0.08                                   # the floor and the prior's share only
+    assert 0.08 < e_spread < 0.2, e_spread                  # about the 0.15 spread, added in quadrature
+    assert e_uniform < e_plain + 0.03, (e_uniform, e_plain)  # a uniform umbra adds (almost) nothing
+
+
 # ---------------------------------------------------------------- attached-shadow evidence
 def _textured(rng, shape=(40, 60)):
     from scipy.ndimage import gaussian_filter

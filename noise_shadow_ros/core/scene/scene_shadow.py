@@ -197,6 +197,7 @@ class SceneShadowModel:
         umbra: str = "mode",
         mode_smoothing: float = 0.08,
         mode_window: float = 0.3,
+        learned_error: bool = True,
     ):
         if int(grid) < 1:
             raise ValueError(f"grid must be >= 1, got {grid!r}")
@@ -209,6 +210,7 @@ class SceneShadowModel:
         if umbra not in ("mode", "quantile"):
             raise ValueError(f"umbra must be 'mode' or 'quantile', got {umbra!r}")
         self.umbra = umbra
+        self.learned_error = bool(learned_error)
         self.mode_smoothing = float(mode_smoothing)
         self.mode_window = float(mode_window)
         self.max_value = float(max_value)
@@ -346,11 +348,18 @@ class SceneShadowModel:
         nh = self._hist_g.shape[1]
         size = self._hist_g.size
 
-        def add(hist, edges, bins, values):
-            k = np.clip(np.searchsorted(edges, values, side="right") - 1, 0, nh - 1)
+        def add(hist, edges, bins, values, inside_only=False):
+            k = np.searchsorted(edges, values, side="right") - 1
+            if inside_only:   # values beyond the histogram's range are not counted
+                keep = (k >= 0) & (k < nh)
+                bins, k = bins[keep], k[keep]
+            k = np.clip(k, 0, nh - 1)
             hist += np.bincount(bins * nh + k, minlength=size).reshape(hist.shape)
 
-        add(self._hist_g, self._g_edges, b, lr[:, 1] - self._prior_log[b, 1])
+        # the umbra's histogram counts only what lies in its range: clipped into its end bins, every candidate
+        # darker than the range (CDnet highway's grey cars, ratio 0.01-0.025 with the neutral prior) piled up
+        # in the first bin, the highest peak, and became the umbra
+        add(self._hist_g, self._g_edges, b, lr[:, 1] - self._prior_log[b, 1], inside_only=self.umbra == "mode")
         if self.umbra == "mode":
             # the colour is voted for by the candidates near the umbra of their bin, this frame included (the
             # first frame with a shadow already finds its peak; the prior's guess never attracts the votes)
@@ -400,7 +409,8 @@ class SceneShadowModel:
             np.full(hist.shape[0], float(np.mean(self._prior_log[:, 1])))
         upper = np.log(self.lightest) - prior_g - 3.0 * self.mode_smoothing
         centres = 0.5 * (edges[:-1] + edges[1:])
-        smooth = np.where(centres[None, :] <= upper[:, None], smooth, -np.inf)
+        inside = centres[None, :] <= upper[:, None]
+        smooth = np.where(inside, smooth, -np.inf)
         k = np.argmax(smooth, axis=1)
         rows = np.arange(hist.shape[0])
         left = smooth[rows, np.maximum(k - 1, 0)]
@@ -423,6 +433,25 @@ class SceneShadowModel:
         shrink = w / (w + self.borrow)
         return shrink * local + (1.0 - shrink) * pooled, w + self.borrow * wp[0] / (wp[0] + self.borrow)
 
+    def _spread(self, hist: np.ndarray, edges: np.ndarray, centre: np.ndarray, dark_side: bool = False):
+        """Per bin: the RMS distance from ``centre`` of the histogram's mass within ``mode_window`` of it (below
+        it only, with ``dark_side``), shrunk towards the pooled value as the estimates are (``borrow``)."""
+        centres = 0.5 * (edges[:-1] + edges[1:])
+
+        def rms(h, c):
+            d = centres[None, :] - c[:, None]
+            near = (np.abs(d) <= self.mode_window) & ((d <= 0) if dark_side else True)
+            w = np.where(near, h, 0.0)
+            total = w.sum(axis=1)
+            return np.sqrt((w * d * d).sum(axis=1) / np.maximum(total, _EPS)), total
+
+        local, w = rms(hist, centre)
+        pooled_hist = hist.sum(axis=0, keepdims=True)
+        pooled_centre = np.array([float(np.sum(centre * hist.sum(axis=1)) / max(float(hist.sum()), _EPS))])
+        pooled, wp = rms(pooled_hist, pooled_centre)
+        shrink = w / (w + self.borrow)
+        return shrink * local + (1.0 - shrink) * pooled[0] * wp[0] / (wp[0] + self.borrow)
+
     def _estimate(self):
         if self._cache is not None:
             return self._cache
@@ -438,6 +467,16 @@ class SceneShadowModel:
         n_eff = np.minimum(n_g, np.minimum(n_r, n_b))
         error = np.sqrt(self.error_floor**2 + self.prior_error**2 * self.borrow / (self.borrow + n_eff))
         error = np.repeat(error[:, None], 3, axis=1)
+        if self.learned_error:
+            # the spread the scene's own umbra shows (a response curve other than the assumed one, a grain the
+            # shadow scales unevenly, compression): the RMS distance of the candidates on the umbra's dark side
+            # within ``mode_window`` of it, in log green ratio (~ relative), shrunk to the pooled one like the
+            # umbra; the colour's spread adds ``|log r_G|`` times the spread of ``k``
+            s_g = self._spread(self._hist_g, self._g_edges, dg, dark_side=True)
+            s_r = self._spread(self._hist_kr, self._k_edges, dkr)
+            s_b = self._spread(self._hist_kb, self._k_edges, dkb)
+            spread = np.stack([np.hypot(k_r * s_g, log_g * s_r), s_g, np.hypot(k_b * s_g, log_g * s_b)], axis=1)
+            error = np.sqrt(error**2 + spread**2)
         self._cache = (log_ratio, error, self._hist_g.sum(axis=1))
         return self._cache
 
