@@ -24,9 +24,10 @@ property), so:
   (:class:`~.transfer.LinearisedNoise`). The robust spread of the encoded pair difference on the lit pixels (the
   lit-mode selection, no mask) is printed as a check: it includes misalignment and compression, not just
   noise.
-- **shadow lines** -- :class:`~.scene_shadow.SceneShadowModel` with its physical sun/sky prior (outdoors);
-  ``ours (prior)`` uses the prior only, ``ours (learned)`` also learns from the pair's own shadow candidates
-  (mask-free, as :meth:`VideoPipeline.calibrate` does from its frames).
+- **shadow lines** -- :class:`~.scene_shadow.SceneShadowModel`: ``ours (prior)`` is a model handed the
+  simulator's outdoor sun/sky pair as its prior (``sim.prior_surfaces``) and nothing learned; ``ours (learned)``
+  starts from the default neutral prior and learns from the pair's own shadow candidates (mask-free, as
+  :meth:`VideoPipeline.calibrate` does from its frames).
 - **classification** -- :meth:`VideoPipeline.process` with the pipeline's defaults (``classify_scene``: change
   test at 4 sigma, shadow test at 2 sigma, below-umbra test, size filter, enclosed holes, outline hull), gain
   compensation off (done above). ``ours (median gain)`` repeats ``ours (learned)`` with the pipeline's own median
@@ -54,11 +55,16 @@ this pair).
 
 | method | shadow P | R | IoU | shadow->change | bg->change | MAE in shadow: output / input | MAE relit |
 |---|---|---|---|---|---|---|---|
-| ours (prior) | 0.981 | 0.609 | 0.602 | 31.8 % | 63.1 % | 3.6 / 64.2 | 1.9 |
-| ours (learned) | 0.994 | 0.601 | 0.599 | 31.1 % | 63.4 % | 4.8 / 64.2 | 2.8 |
-| ours (learned, pair noise) | 0.876 | 0.839 | 0.750 | 7.0 % | 41.3 % | 3.6 / 64.2 | 3.1 |
-| ours (median gain) | 0.998 | 0.324 | 0.324 | 60.4 % | 66.5 % | 42.4 / 56.3 | 2.5 |
+| ours (prior) | 0.854 | 0.750 | 0.664 | 17.7 % | 55.9 % | 2.8 / 64.2 | 2.0 |
+| ours (learned) | 0.827 | 0.629 | 0.556 | 30.5 % | 55.7 % | 6.1 / 64.2 | 2.7 |
+| ours (learned, pair noise) | 0.861 | 0.668 | 0.603 | 24.4 % | 41.9 % | 6.0 / 64.2 | 3.0 |
+| ours (median gain) | 0.915 | 0.570 | 0.541 | 37.1 % | 63.4 % | 7.6 / 56.3 | 2.5 |
 | Cucchiara | 0.863 | 0.164 | 0.160 | 74.3 % | 5.5 % | 60.2 / 64.2 | 6.6 |
+
+(The learned rows with the scene shadow model of issue #17: neutral prior, umbra at the histogram's peak, the
+line's error learned from the umbra's spread. With the former sun/sky prior and 5 % quantile umbra the pair-noise
+row was 7.0 % shadow->change: this pair's shadow spreads deeper than its typical depth, which the peak takes;
+``bench/bench_generalise.py``'s finding 8 says why that costs here. Not fixed.)
 
 What fails and why: (1) the lit background is reported as change (41-66 %): this pair is NOT sRGB plus one global
 gain -- on the mask's non-shadow pixels (diagnostic only) the apparent linear green gain falls from 3.9 at dark

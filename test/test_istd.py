@@ -83,13 +83,13 @@ def test_gain_without_mask_is_near_the_mask_measured_one(result):
 
 
 def test_most_true_shadow_is_not_reported_as_change(result):
-    """Pair noise (the pair's own spread, no mask): 28 % of true shadow reported as change, shadow recall 0.63,
-    precision 0.86, IoU 0.57 (with the former sun/sky prior and 5 % quantile umbra: 7.0 %, 0.84, 0.89, 0.76 --
-    issue #17's scene model takes the histogram's peak, and on this one pair the lit background, which only seems
-    darker because the pair is not one gain apart, outnumbers the shadow); the Cucchiara HSV test with its
-    defaults: IoU 0.16."""
+    """Pair noise (the pair's own spread, no mask): 24.4 % of true shadow reported as change, shadow recall 0.67,
+    precision 0.86, IoU 0.60 (with the former sun/sky prior and 5 % quantile umbra: 7.0 %, 0.84, 0.89, 0.76 --
+    the scene model's umbra is the histogram's peak, the shadow's typical depth; this pair's shadow spreads
+    deeper, those pixels delimit the hull's outline and the hull of the lit background's change sweeps the
+    shadow in: bench_generalise.py's finding 8, not fixed); the Cucchiara HSV test with its defaults: IoU 0.16."""
     ours = result["methods"]["ours (learned, pair noise)"]
-    assert ours["shadow_as_change"] < 0.35, ours
+    assert ours["shadow_as_change"] < 0.3, ours
     assert ours["recall"] > 0.55 and ours["precision"] > 0.8, ours
     assert ours["iou"] > result["methods"]["Cucchiara"]["iou"] + 0.3, result["methods"]["Cucchiara"]
     prior = result["methods"]["ours (prior)"]  # what it labels shadow is mostly shadow (measured 0.85; 0.98 before

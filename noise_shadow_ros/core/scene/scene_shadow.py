@@ -34,6 +34,14 @@ How
    within 10 % in every channel from the neutral prior): 5-7 frames of a 400 px shadow, about 22 of a 100 px one
    under sun and sky or tungsten light, more than 60 for a small strongly coloured (sodium-lit) one. Bins with few samples borrow from the pooled estimate of all bins, which itself
    falls back to the prior; the result is the prior's colour dependence plus the learned offset.
+   The umbra's histogram counts only values inside its range (counted into its end bins, the many dark object
+   pixels below it made a spurious peak: CDnet highway's grey cars, ``bench_generalise`` finding 5).
+   **The line's error** (``learned_error``, default): the relative error of a learned ratio is the floor, the
+   prior's share while few samples have voted, and -- added in quadrature -- the spread the scene's own umbra
+   shows: the RMS distance of the candidates below the umbra's peak within ``mode_window`` (log green ratio)
+   and the colour's spread times ``|log r_G|``. A scene whose shadows are not one ratio (a response curve other
+   than the assumed one makes the ratio depend on the surface's level; compression) widens the shadow test by
+   what it shows, a uniform umbra leaves it at the floor.
 4. **Tracking.** Counts decay by ``forgetting`` per update, so the ratios follow the illuminant through the day.
 
 It implements :class:`~noise_shadow_ros.core.protocols.ShadowLineModel` (``shadow_ratio``, ``shadow_ratio_error``)
@@ -168,6 +176,7 @@ class SceneShadowModel:
         reported as shadow against contact shadows reported as change. The default 0.03 was chosen on the
         FIRST half of CDnet highway's labelled frames only (``bench/bench_cdnet.py --choose``: the smallest
         shadow share with F above all three peers there); the second half is reported, never used to choose.
+    learned_error : add the spread of the scene's own umbra to the line's error (step 3).
     error_floor : smallest 1-sigma relative error of a learned ratio (compression, metamerism within a bin).
     prior_error : 1-sigma relative error of the prior alone (the sun/sky pair is a guess about this scene).
     """
