@@ -153,10 +153,10 @@ on the simulated videos and is kept because counting values beyond a histogram's
 wrong, although on highway it costs shadow->change.
 
 Report run (``python bench/bench_generalise.py --json``, 2 shared cores, 13 min): report half, ours 0.789 /
-14.5 % (round 1: 0.811 / 32.0 %), both targets on 7 of 16 (F above every peer on 13, shadow below every peer on
-10); without the hull 0.692 / 6.4 %, 7 of 16; MOG2 / KNN / Cucchiara 0.594 / 34.0 %, 0.621 / 36.1 %, 0.542 /
-35.7 %. CDnet highway, whole: ours 0.848 / 21.4 % (round 1: 0.857 / 13.1 %), without the hull 0.594 / 0.4 %,
-KNN 0.818 / 60.9 %. ISTD 114-5: 30.5 % of its shadow as change (round 1: 32.8 %).
+14.6 % (round 1: 0.811 / 32.0 %), both targets on 7 of 16 (F above every peer on 13, shadow below every peer on
+9); without the hull 0.693 / 6.4 %, 7 of 16; MOG2 / KNN / Cucchiara 0.594 / 34.0 %, 0.621 / 36.1 %, 0.542 /
+35.7 %. CDnet highway, whole: ours 0.850 / 21.3 % (round 1: 0.857 / 13.1 %), without the hull 0.594 / 0.3 %,
+KNN 0.818 / 60.9 %. ISTD 114-5: 30.3 % of its shadow as change (round 1: 32.8 %).
 """
 from __future__ import annotations
 

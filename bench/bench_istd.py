@@ -55,11 +55,11 @@ this pair).
 
 | method | shadow P | R | IoU | shadow->change | bg->change | MAE in shadow: output / input | MAE relit |
 |---|---|---|---|---|---|---|---|
-| ours (prior) | 0.854 | 0.750 | 0.664 | 17.7 % | 55.9 % | 2.8 / 64.2 | 2.0 |
-| ours (learned) | 0.827 | 0.629 | 0.556 | 30.5 % | 55.7 % | 6.1 / 64.2 | 2.7 |
-| ours (learned, pair noise) | 0.861 | 0.668 | 0.603 | 24.4 % | 41.9 % | 6.0 / 64.2 | 3.0 |
-| ours (median gain) | 0.915 | 0.570 | 0.541 | 37.1 % | 63.4 % | 7.6 / 56.3 | 2.5 |
-| Cucchiara | 0.863 | 0.164 | 0.160 | 74.3 % | 5.5 % | 60.2 / 64.2 | 6.6 |
+| ours (prior) | 0.857 | 0.750 | 0.666 | 17.8 % | 55.8 % | 2.8 / 63.8 | 2.0 |
+| ours (learned) | 0.831 | 0.632 | 0.560 | 30.3 % | 55.6 % | 6.1 / 63.8 | 2.6 |
+| ours (learned, pair noise) | 0.885 | 0.666 | 0.613 | 24.6 % | 41.9 % | 6.1 / 63.8 | 3.0 |
+| ours (median gain) | 0.896 | 0.448 | 0.426 | 49.3 % | 64.2 % | 17.2 / 56.3 | 3.0 |
+| Cucchiara | 0.870 | 0.165 | 0.161 | 74.2 % | 5.8 % | 59.9 / 63.8 | 6.5 |
 
 (The learned rows with the scene shadow model of issue #17: neutral prior, umbra at the histogram's peak, the
 line's error learned from the umbra's spread. With the former sun/sky prior and 5 % quantile umbra the pair-noise

@@ -83,8 +83,8 @@ def test_gain_without_mask_is_near_the_mask_measured_one(result):
 
 
 def test_most_true_shadow_is_not_reported_as_change(result):
-    """Pair noise (the pair's own spread, no mask): 24.4 % of true shadow reported as change, shadow recall 0.67,
-    precision 0.86, IoU 0.60 (with the former sun/sky prior and 5 % quantile umbra: 7.0 %, 0.84, 0.89, 0.76 --
+    """Pair noise (the pair's own spread, no mask): 24.6 % of true shadow reported as change, shadow recall 0.67,
+    precision 0.89, IoU 0.61 (with the former sun/sky prior and 5 % quantile umbra: 7.0 %, 0.84, 0.89, 0.76 --
     the scene model's umbra is the histogram's peak, the shadow's typical depth; this pair's shadow spreads
     deeper, those pixels delimit the hull's outline and the hull of the lit background's change sweeps the
     shadow in: bench_generalise.py's finding 8, not fixed); the Cucchiara HSV test with its defaults: IoU 0.16."""
