@@ -396,3 +396,30 @@ def test_real_images_survive_the_round_trip():
     assert mono.dtype == np.uint16 and mono.max() <= 4095
     msg = numpy_to_image(mono, "mono16", is_bigendian=True)
     np.testing.assert_array_equal(image_to_rgb(msg), mono)
+
+
+@pytest.mark.parametrize("progressive", [0, 1])
+def test_colour_jpeg_decodes_straight_to_rgb_with_the_values_of_bgr_decoding(progressive):
+    """A colour JPEG is decoded into RGB order in one pass; its values are exactly those of OpenCV's BGR decoding
+    reversed (the path before); a grey JPEG stays (H, W) mono8 and its header says 1 component."""
+    from noise_shadow_ros.ros.image_conversion import _jpeg_components, compressed_to_rgb
+
+    rng = np.random.default_rng(4)
+    rgb = cv2.GaussianBlur(rng.integers(0, 256, (48, 64, 3), dtype=np.uint8), (0, 0), 4.0)
+    rgb = cv2.normalize(rgb, None, 0, 255, cv2.NORM_MINMAX)  # smooth colours over the whole range
+    ok, buffer = cv2.imencode(".jpg", np.ascontiguousarray(rgb[..., ::-1]),
+                              [cv2.IMWRITE_JPEG_QUALITY, 80, cv2.IMWRITE_JPEG_PROGRESSIVE, progressive])
+    assert ok
+    msg = SimpleNamespace(format="rgb8; jpeg compressed bgr8", data=buffer.tobytes())
+    assert _jpeg_components(np.frombuffer(msg.data, np.uint8)) == 3
+    decoded, encoding = compressed_to_rgb(msg)
+    expected = cv2.cvtColor(cv2.imdecode(buffer, cv2.IMREAD_UNCHANGED), cv2.COLOR_BGR2RGB)
+    assert encoding == "rgb8" and decoded.shape == (48, 64, 3) and decoded.flags.c_contiguous
+    np.testing.assert_array_equal(decoded, expected)
+    error = np.abs(decoded.astype(int) - rgb).mean()
+    assert error < 4 and error < 0.5 * np.abs(decoded[..., ::-1].astype(int) - rgb).mean()  # RGB, not BGR
+    ok, grey = cv2.imencode(".jpg", np.ascontiguousarray(rgb[..., 1]))
+    assert _jpeg_components(grey) == 1
+    decoded, encoding = compressed_to_rgb(SimpleNamespace(format="jpeg", data=grey.tobytes()))
+    assert encoding == "mono8" and decoded.shape == (48, 64)
+    assert _jpeg_components(np.frombuffer(b"\xff\xd8 not a jpeg", np.uint8)) == 0

@@ -70,8 +70,11 @@ publishes, each with the input's header, only while someone subscribes (or the n
                            built only while someone subscribes
 ``~/frame_stats``          ``diagnostic_msgs/DiagnosticStatus``: ``name`` the node, ``message`` the input stamp
                            (``sec.nanosec``), ``hardware_id`` the frame id, ``values`` the detector's statistics
-                           (``fraction_change``, ``fraction_shadow``, ``time_total_ms``, ...) and ``latency_ms``
-                           (input stamp to publication)
+                           (``fraction_change``, ``fraction_shadow``, ``time_total_ms``, ...), ``latency_ms``
+                           (input stamp to publication) and where the frame's time went (ms): ``wait_ms``
+                           (stamp to callback: transport, queue), ``input_ms`` (decoding, conversion),
+                           ``session_ms`` (the core), ``outputs_ms`` (output messages), ``node_ms`` (callback
+                           to publication)
 ``/diagnostics``           ~1 Hz: state, received / processed / skipped / lost frames, rate, latency (median,
                            p99), the parameter set and profiles, the detection settings, errors per cause
 =========================  =================================================================================
@@ -536,6 +539,8 @@ class DetectionNode(LifecycleBase):
     def _handle(self, msg) -> None:
         """One frame through the shared frame path (:meth:`DetectionSession.add`), then publish."""
         received = time.monotonic()
+        # the input's stamp to this callback: transport and the wait in the subscription's queue and executor
+        waited_ms = (self.get_clock().now().nanoseconds - stamp_ns(msg.header)) / 1e6
         self._counts["received"] += 1
         from noise_shadow_ros.ros.image_conversion import skip_cause
 
@@ -544,6 +549,7 @@ class DetectionNode(LifecycleBase):
         except ValueError as exc:
             self._skip(skip_cause(exc), str(exc))
             return
+        converted = time.monotonic()
         session = self._session
         self._sync_detector()
         collecting = session.collecting_reference
@@ -551,7 +557,7 @@ class DetectionNode(LifecycleBase):
             result = session.add(rgb, encoding)
         except FrameSkipped as exc:
             if exc.result is not None:  # processed against the old reference, refused by the new one
-                self._publish(msg, rgb, encoding, exc.result, received)
+                self._publish(msg, rgb, encoding, exc.result, received, (waited_ms, converted, time.monotonic()))
             if exc.cause == "reference_failed":  # the frame went into a reference that could not be set
                 self._counts["reference"] += 1
                 if exc.result is None:
@@ -570,7 +576,7 @@ class DetectionNode(LifecycleBase):
             if collecting:
                 self._record_input(msg)
             return
-        self._publish(msg, rgb, encoding, result, received)
+        self._publish(msg, rgb, encoding, result, received, (waited_ms, converted, time.monotonic()))
 
     def _skip(self, cause: str, message: str) -> None:
         self._counts["skipped"] += 1
@@ -580,7 +586,10 @@ class DetectionNode(LifecycleBase):
         if self._recorder is not None:
             self._recorder.write_message(self._input_topic, msg, time.time_ns())
 
-    def _publish(self, msg, rgb, encoding: str, result, received: float) -> None:
+    def _publish(self, msg, rgb, encoding: str, result, received: float, times: tuple) -> None:
+        """Build and publish the outputs someone wants, then ``~/frame_stats`` with the frame's times:
+        ``times`` is (ms from the input's stamp to the callback, monotonic time after the input's decoding /
+        conversion, after the session)."""
         header = msg.header
         recorder = self._recorder
         publishers = self._output_publishers
@@ -604,7 +613,11 @@ class DetectionNode(LifecycleBase):
         self._processed_window.add(now=done)
         self._latency_window.add(latency_ms, now=done)
         self._process_window.add(1e3 * (done - received), now=done)
-        stats = frame_stats_status(self.get_fully_qualified_name(), msg, result, latency_ms)
+        waited_ms, converted, detected = times
+        node_times = {"wait_ms": waited_ms, "input_ms": 1e3 * (converted - received),
+                      "session_ms": 1e3 * (detected - converted), "outputs_ms": 1e3 * (done - detected),
+                      "node_ms": 1e3 * (done - received)}
+        stats = frame_stats_status(self.get_fully_qualified_name(), msg, result, latency_ms, node_times)
         try:
             self._stats_publisher.publish(stats)
         except Exception as exc:

@@ -98,10 +98,13 @@ def overlay_image(msg, rgb: np.ndarray, result):
     return numpy_to_image(overlay_rgb(rgb, result.labels), "rgb8", msg.header)
 
 
-def frame_stats_status(node: str, msg, result, latency_ms: float | None = None):
+def frame_stats_status(node: str, msg, result, latency_ms: float | None = None, times: dict | None = None):
     """The node's ``~/frame_stats`` message for one frame: ``name`` the node, ``message`` the input stamp
     (``sec.nanosec``), ``hardware_id`` the frame id, ``values`` the detector's statistics and, live, the
-    ``latency_ms`` from the input stamp to publication (offline there is none)."""
+    ``latency_ms`` from the input stamp to publication (offline there is none) and the node's ``times`` (ms,
+    live only): ``wait_ms`` input stamp to the callback (transport and queueing), ``input_ms`` decoding /
+    conversion to an array, ``session_ms`` the core's session (``time_total_ms`` is the detection in it),
+    ``outputs_ms`` building and publishing the output images, ``node_ms`` callback to publication."""
     from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
     status = DiagnosticStatus()
@@ -112,5 +115,7 @@ def frame_stats_status(node: str, msg, result, latency_ms: float | None = None):
     values = [KeyValue(key=str(k), value=str(v)) for k, v in result.stats.items()]
     if latency_ms is not None:
         values.append(KeyValue(key="latency_ms", value=f"{latency_ms:.3f}"))
+    for key, value in (times or {}).items():
+        values.append(KeyValue(key=str(key), value=f"{value:.3f}"))
     status.values = values
     return status

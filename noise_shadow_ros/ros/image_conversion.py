@@ -588,18 +588,59 @@ def compressed_to_rgb(msg: Any) -> tuple[np.ndarray, str]:
         data = np.asarray(msg.data, np.uint8)
     if data.size == 0:
         raise ValueError(f"CompressedImage ({codec}): no data")
-    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+    # A colour JPEG is decoded straight into RGB order (libjpeg's colour conversion writes R, G, B instead of
+    # B, G, R: the same values, one pass over the frame fewer than decoding to BGR and swapping); anything else
+    # (a grey JPEG, PNG with its depth and alpha) as it is stored.
+    rgb_flag = _imread_rgb_flag() if codec == "jpeg" else None
+    direct = rgb_flag is not None and _jpeg_components(data) == 3
+    image = cv2.imdecode(data, rgb_flag if direct else cv2.IMREAD_UNCHANGED)
     if image is None or image.size == 0:
         raise ValueError(f"CompressedImage ({codec}, {data.size} bytes): OpenCV cannot decode it (corrupt or "
                          f"truncated {codec.upper()})")
     if codec == "jpeg" and not _jpeg_complete(data):
         raise ValueError(f"CompressedImage (jpeg, {data.size} bytes): truncated JPEG (no end-of-image marker)")
+    if direct:
+        return image, "rgb8"
     depth = "16" if image.dtype == np.uint16 else "8"
     if image.ndim == 2:
         return image, "mono" + depth
     if image.shape[2] == 4:
         return cv2.cvtColor(image, cv2.COLOR_BGRA2RGB), "rgb" + depth
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB), "rgb" + depth
+
+
+def _imread_rgb_flag() -> int | None:
+    """OpenCV's flag that decodes a colour image into RGB order (4.10 and later), or None."""
+    flag = getattr(_cv2(), "IMREAD_COLOR_RGB", None)
+    return None if flag is None else int(flag)
+#: JPEG start-of-frame markers (baseline, extended, progressive, lossless, arithmetic; not DHT C4, JPG C8, DAC CC).
+_SOF_MARKERS = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
+
+
+def _jpeg_components(data: np.ndarray) -> int:
+    """The number of colour components a JPEG stream's start-of-frame header declares (1 grey, 3 colour, 4 CMYK),
+    read by walking the marker segments before it; 0 if there is none (not a JPEG, or corrupt: the decoder then
+    says why)."""
+    head = data[:65536].tobytes()
+    i, n = 2, len(head)
+    if head[:2] != b"\xff\xd8":
+        return 0
+    while i + 9 < n:
+        if head[i] != 0xFF:
+            return 0
+        marker = head[i + 1]
+        if marker == 0xFF:  # fill byte
+            i += 1
+            continue
+        if marker in _SOF_MARKERS:
+            return head[i + 9]
+        if marker == 0xD9 or marker == 0xDA:  # end of image or start of scan before any frame header
+            return 0
+        if 0xD0 <= marker <= 0xD7 or marker == 0x01:  # markers without a length
+            i += 2
+            continue
+        i += 2 + ((head[i + 2] << 8) | head[i + 3])
+    return 0
 
 
 def _jpeg_complete(data: np.ndarray) -> bool:
