@@ -10,20 +10,29 @@ noise profile measured by the real pipeline instead (``calibrate_noise`` on simu
 ``_pf`` the 5.7 post-filter, ``_fa`` the change test at a per-frame budget of 1 false pixel plus the 9 px blob
 rule (SPEC section 4), ``_nomix`` without the demosaic-mixing second test. ``obj-mm`` / ``F-mm`` leave out the scene's metamer object, whose colour is the
 shadowed floor's by construction (no per-pixel colour test can separate it). Frames per second of each
-method at 640x480 and 1280x720, single-threaded (``cv2.setNumThreads(1)``), interleaved in the same run; and
-the build time of the noise-limited look-up tables for 131 lines.
+method at 640x480 and 1280x720 (:func:`speed`): single thread (``cv2.setNumThreads(1)``, one numba / OpenMP /
+BLAS thread), all methods on the same frames, interleaved frame by frame in a rotating order so that the
+machine's load falls on all alike, medians of ``--rounds`` rounds of ``--runs`` frames, each method's ratio to
+MOG2's frames/s of the same rounds printed beside it (``x MOG2``) with the load average; and the build time of
+the noise-limited look-up tables for 131 lines. ``--speed-only`` prints only these (about a minute).
 
     source scripts/dev-env.sh && python bench/bench_detection.py [--json] [--seeds 0 1] [--frames 4]
-        [--size 320x240] [--quick]
+        [--size 320x240] [--quick] [--speed-only] [--rounds 5] [--runs 15]
 
 Uses ``noise_shadow_ros.sim.shadows_scene`` when the simulator provides it, else a built-in scene from the
 simulator's spectral primitives (``render_surfaces``, ``random_reflectances``, ``metamer``, the camera model).
 """
 from __future__ import annotations
 
-import argparse
-import json
-import statistics
+import os
+
+# single thread (numba's kernels, OpenMP / BLAS) for the frames-per-second figures, set before numpy loads
+for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import statistics  # noqa: E402
 import sys
 import time
 from pathlib import Path
@@ -293,18 +302,15 @@ def score_scene(camera_name, illumination, seed, frames, size, methods=None, mea
     return source, totals, no_metamer
 
 
-def _median_ms(function, runs):
-    function()
-    times = []
-    for _ in range(runs):
-        t = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times) * 1e3
+def speed(size, runs, rounds=5, camera_name="i400_ccd", illumination="indoor"):
+    """Frames per second of each method at ``size``, single thread, interleaved frame by frame.
 
-
-def speed(size, runs, camera_name="i400_ccd", illumination="indoor"):
-    """Median ms per frame of each method at ``size``, rounds interleaved (same load for all)."""
+    Every method (ours: ``Detector.process`` on the camera's frame; MOG2 / KNN: ``apply`` on its 8-bit BGR
+    conversion, made before timing, learning as they do in use) sees the same frames with objects; in each
+    frame all methods run one after the other, in an order that rotates from frame to frame, so that the
+    machine's load falls on all of them alike. ``rounds`` rounds of ``runs`` frames; per round, frames/s =
+    frames / the summed per-frame times; reported: the median over rounds, and each method's ratio to MOG2
+    as the median of the per-round ratios (``x_mog2``). One untimed call first (kernels loaded)."""
     noise, illuminant = profiles(camera_name, illumination)
     _, scene = make_scene(camera_name, illumination, 8, size, 11)
     background = scene.background()
@@ -323,22 +329,34 @@ def speed(size, runs, camera_name="i400_ccd", illumination="indoor"):
     for name, (method, kwargs) in timed.items():
         det = Detector(noise, illuminant, method=method, reference_frames=len(background), **kwargs)
         det.set_reference(reference)
-        counter = iter(range(10 ** 9))
-        functions[name] = (lambda d=det, c=counter: d.process(images[next(c) % len(images)]))
+        functions[name] = (lambda k, d=det: d.process(images[k % len(images)]))
         changed[name] = det.process(images[0]).stats["changed_pixels"] / (size[0] * size[1])
     bgr = [to_8bit_bgr(i, noise.max_value) for i in images]
     for name in PEERS:
         p = peer(name)
         for b in background:
             p.apply(to_8bit_bgr(b, noise.max_value))
-        counter = iter(range(10 ** 9))
-        functions[name] = (lambda p=p, c=counter: p.apply(bgr[next(c) % len(bgr)]))
-    samples = {name: [] for name in functions}
-    for _ in range(3):  # interleaved rounds
-        for name, f in functions.items():
-            samples[name].append(_median_ms(f, runs if name != "fixed_threshold" else max(2, runs // 5)))
-    ms = {name: statistics.median(v) for name, v in samples.items()}
-    return {name: {"ms": ms[name], "fps": 1e3 / ms[name], "changed_fraction": changed.get(name)} for name in ms}
+        functions[name] = (lambda k, p=p: p.apply(bgr[k % len(bgr)]))
+        functions[name](0)
+    names = list(functions)
+    fps = {name: [] for name in names}
+    for _ in range(rounds):
+        spent = dict.fromkeys(names, 0.0)
+        for k in range(runs):
+            shift = k % len(names)
+            for name in names[shift:] + names[:shift]:
+                t = time.perf_counter()
+                functions[name](k)
+                spent[name] += time.perf_counter() - t
+        for name in names:
+            fps[name].append(runs / spent[name])
+    out = {}
+    for name in names:
+        median_fps = statistics.median(fps[name])
+        out[name] = {"fps": median_fps, "ms": 1e3 / median_fps, "changed_fraction": changed.get(name),
+                     "x_mog2": statistics.median(f / m for f, m in zip(fps[name], fps["mog2"])),
+                     "fps_rounds": fps[name]}
+    return out
 
 
 def lut_build_seconds(camera_name="i400_ccd", illumination="indoor"):
@@ -362,12 +380,17 @@ def main(argv=None) -> int:
     parser.add_argument("--pairs", nargs="+", default=["indoor", "outdoor", "indoor_light", "indoor_offchart"],
                         help=f"illumination pairs, or the scene variants {sorted(SCENE_VARIANTS)}")
     parser.add_argument("--runs", type=int, default=15, help="timed frames per round for the fps figures")
+    parser.add_argument("--rounds", type=int, default=5, help="rounds of --runs frames for the fps figures")
+    parser.add_argument("--speed-only", action="store_true",
+                        help="only the frames-per-second figures (no accuracy runs)")
     parser.add_argument("--quick", action="store_true", help="one seed, one camera, 2 frames, few timing runs")
     parser.add_argument("--figure", metavar="PNG", help="also write the regions / acceptance figure here")
     args = parser.parse_args(argv)
     if args.quick:
         args.seeds, args.frames, args.cameras, args.runs = args.seeds[:1], 2, args.cameras[:1], 5
     cv2.setNumThreads(1)
+    if args.speed_only:
+        args.pairs = []
     size = _parse_size(args.size)
     names = list(METHODS) + [n + "@measured" for n in MEASURED_METHODS] + list(PEERS)
     rows, per_pair = [], {}
@@ -390,37 +413,43 @@ def main(argv=None) -> int:
             per_pair[pair][n]["object_excluding_metamers"] = pair_nm[n].object
             per_pair[pair][n]["f_measure_excluding_metamers"] = pair_nm[n].f_measure
 
-    print(f"scenes: {source} shadows scenes, {size[0]}x{size[1]}, seeds {args.seeds}, cameras {args.cameras}, "
-          f"{args.frames} frames each; true noise (@measured: measured noise profile), calibrated illuminant")
-    header = (f"{'pair':15s} {'method':31s} {'object%':>8s} {'obj-mm%':>8s} {'shadow%':>8s} {'eta%':>7s} {'xi%':>7s} "
-              f"{'prec':>6s} {'recall':>6s} {'F':>6s} {'F-mm':>6s} {'FA%':>6s}")
-    print(header)
-    for pair, table in per_pair.items():
-        for n in names:
-            s = table[n]
-            print(f"{pair:15s} {n:31s} {100 * s['object']:8.2f} {100 * s['object_excluding_metamers']:8.2f} "
-                  f"{100 * s['shadow']:8.2f} {100 * s['eta']:7.2f} "
-                  f"{100 * s['xi']:7.2f} {s['precision']:6.3f} {s['recall']:6.3f} {s['f_measure']:6.3f} "
-                  f"{s['f_measure_excluding_metamers']:6.3f} {100 * s['false_alarm_rate']:6.2f}")
-    print("(obj-mm, F-mm: scored without the metamer object, whose colour is the shadowed floor's by construction)")
-    # per-scene F for "ahead of MOG2 and KNN on every scene"
-    by_scene: dict = {}
-    for r in rows:
-        by_scene.setdefault(r["scene"], {})[r["method"]] = r
-    print("\nper scene, F (F without the metamer):")
-    for scene_id, s in by_scene.items():
-        cells = [f"{n} {s[n]['f_measure']:.3f} ({s[n]['f_measure_excluding_metamers']:.3f})"
-                 for n in ("shadow_likelihood_fa", "mog2", "knn") if n in s]
-        print(f"  {scene_id:28s} " + "   ".join(cells))
+    if per_pair:  # the accuracy runs (none with --speed-only)
+        print(f"scenes: {source} shadows scenes, {size[0]}x{size[1]}, seeds {args.seeds}, cameras {args.cameras}, "
+              f"{args.frames} frames each; true noise (@measured: measured noise profile), calibrated illuminant")
+        header = (f"{'pair':15s} {'method':31s} {'object%':>8s} {'obj-mm%':>8s} {'shadow%':>8s} {'eta%':>7s} {'xi%':>7s} "
+                  f"{'prec':>6s} {'recall':>6s} {'F':>6s} {'F-mm':>6s} {'FA%':>6s}")
+        print(header)
+        for pair, table in per_pair.items():
+            for n in names:
+                s = table[n]
+                print(f"{pair:15s} {n:31s} {100 * s['object']:8.2f} {100 * s['object_excluding_metamers']:8.2f} "
+                      f"{100 * s['shadow']:8.2f} {100 * s['eta']:7.2f} "
+                      f"{100 * s['xi']:7.2f} {s['precision']:6.3f} {s['recall']:6.3f} {s['f_measure']:6.3f} "
+                      f"{s['f_measure_excluding_metamers']:6.3f} {100 * s['false_alarm_rate']:6.2f}")
+        print("(obj-mm, F-mm: scored without the metamer object, whose colour is the shadowed floor's by construction)")
+        # per-scene F for "ahead of MOG2 and KNN on every scene"
+        by_scene: dict = {}
+        for r in rows:
+            by_scene.setdefault(r["scene"], {})[r["method"]] = r
+        print("\nper scene, F (F without the metamer):")
+        for scene_id, s in by_scene.items():
+            cells = [f"{n} {s[n]['f_measure']:.3f} ({s[n]['f_measure_excluding_metamers']:.3f})"
+                     for n in ("shadow_likelihood_fa", "mog2", "knn") if n in s]
+            print(f"  {scene_id:28s} " + "   ".join(cells))
     lut_s, lut_info = lut_build_seconds()
     print(f"\nnoise-limited look-up tables, 131 lines, k = 2: built in {lut_s:.3f} s ({lut_info})")
     speeds = {}
+    loads = {}
     for label, sz in (("640x480", (640, 480)), ("1280x720", (1280, 720))):
-        speeds[label] = speed(sz, args.runs)
-        print(f"\nframes per second at {label} (single thread, median of interleaved rounds):")
+        load_before = os.getloadavg()[0]
+        speeds[label] = speed(sz, args.runs, args.rounds)
+        loads[label] = [round(load_before, 2), round(os.getloadavg()[0], 2)]
+        print(f"\nframes per second at {label} (single thread, interleaved frame by frame, median of {args.rounds} "
+              f"rounds of {args.runs} frames; load average {loads[label][0]:.1f}-{loads[label][1]:.1f} on "
+              f"{os.cpu_count()} cores):")
         for n, v in speeds[label].items():
             extra = f"  changed {100 * v['changed_fraction']:.1f} %" if v["changed_fraction"] is not None else ""
-            print(f"  {n:22s} {v['fps']:8.1f} fps  {v['ms']:7.2f} ms{extra}")
+            print(f"  {n:22s} {v['fps']:8.1f} fps  {v['ms']:7.2f} ms  {v['x_mog2']:5.2f}x MOG2{extra}")
 
     if args.figure:
         from noise_shadow_ros.core.detect.figures import comparison_figure
@@ -450,30 +479,31 @@ def main(argv=None) -> int:
     if off:  # 5.6: interpolated lines matter where no surface is on the chart
         targets["noise_limited_19_indoor_offchart_shadow_below_131"] = (
             off["noise_limited_19"]["shadow"] < off["noise_limited_131"]["shadow"])
-    named = [t for p, t in per_pair.items() if p not in SCENE_VARIANTS]  # "all pairs": the named pairs
-    # "every scene": the named pairs' scenes (the issue's); the variants' are checked on a line of their own
-    named_scenes = [s for scene_id, s in by_scene.items() if scene_id.split("/")[0] not in SCENE_VARIANTS]
-    for variant in ("shadow_likelihood", "shadow_likelihood_fa"):
-        targets[f"{variant}_object>=97_all_pairs"] = all(t[variant]["object"] >= 0.97 for t in named)
-        targets[f"{variant}_shadow>=95_all_pairs"] = all(t[variant]["shadow"] >= 0.95 for t in named)
-        targets[f"{variant}_F>=0.90_all_pairs"] = all(t[variant]["f_measure"] >= 0.90 for t in named)
-        targets[f"{variant}_F_ahead_of_mog2_knn_every_scene"] = all(
-            s[variant]["f_measure"] > max(s["mog2"]["f_measure"], s["knn"]["f_measure"]) for s in named_scenes)
-        # the same without the metamer object (its colour is the shadowed floor's: no colour test separates it)
-        targets[f"{variant}_object>=97_all_pairs_excluding_metamers"] = all(
-            t[variant]["object_excluding_metamers"] >= 0.97 for t in named)
-        targets[f"{variant}_F>=0.90_all_pairs_excluding_metamers"] = all(
-            t[variant]["f_measure_excluding_metamers"] >= 0.90 for t in named)
-        for suffix, scenes in (("", named_scenes), ("_and_variants", list(by_scene.values()))):
-            if suffix and len(scenes) == len(named_scenes):
-                continue
-            targets[f"{variant}_F_ahead_of_mog2_knn_every_scene{suffix}_excluding_metamers"] = all(
-                s[variant]["f_measure_excluding_metamers"] > max(s["mog2"]["f_measure_excluding_metamers"],
-                                                                 s["knn"]["f_measure_excluding_metamers"])
-                for s in scenes)
+    if per_pair:
+        named = [t for p, t in per_pair.items() if p not in SCENE_VARIANTS]  # "all pairs": the named pairs
+        # "every scene": the named pairs' scenes (the issue's); the variants' are checked on a line of their own
+        named_scenes = [s for scene_id, s in by_scene.items() if scene_id.split("/")[0] not in SCENE_VARIANTS]
+        for variant in ("shadow_likelihood", "shadow_likelihood_fa"):
+            targets[f"{variant}_object>=97_all_pairs"] = all(t[variant]["object"] >= 0.97 for t in named)
+            targets[f"{variant}_shadow>=95_all_pairs"] = all(t[variant]["shadow"] >= 0.95 for t in named)
+            targets[f"{variant}_F>=0.90_all_pairs"] = all(t[variant]["f_measure"] >= 0.90 for t in named)
+            targets[f"{variant}_F_ahead_of_mog2_knn_every_scene"] = all(
+                s[variant]["f_measure"] > max(s["mog2"]["f_measure"], s["knn"]["f_measure"]) for s in named_scenes)
+            # the same without the metamer object (its colour is the shadowed floor's: no colour test separates it)
+            targets[f"{variant}_object>=97_all_pairs_excluding_metamers"] = all(
+                t[variant]["object_excluding_metamers"] >= 0.97 for t in named)
+            targets[f"{variant}_F>=0.90_all_pairs_excluding_metamers"] = all(
+                t[variant]["f_measure_excluding_metamers"] >= 0.90 for t in named)
+            for suffix, scenes in (("", named_scenes), ("_and_variants", list(by_scene.values()))):
+                if suffix and len(scenes) == len(named_scenes):
+                    continue
+                targets[f"{variant}_F_ahead_of_mog2_knn_every_scene{suffix}_excluding_metamers"] = all(
+                    s[variant]["f_measure_excluding_metamers"] > max(s["mog2"]["f_measure_excluding_metamers"],
+                                                                     s["knn"]["f_measure_excluding_metamers"])
+                    for s in scenes)
     for label, sp in speeds.items():
         for variant in ("noise_limited_131", "shadow_likelihood", "noise_limited_131_fa", "shadow_likelihood_fa"):
-            targets[f"{variant}_fps>=2x_mog2_{label}"] = sp[variant]["fps"] >= 2 * sp["mog2"]["fps"]
+            targets[f"{variant}_fps>=2x_mog2_{label}"] = sp[variant]["x_mog2"] >= 2.0
     targets["lut_131_lines<1s"] = lut_s < 1.0
     print("\ntargets:")
     for k, v in targets.items():
@@ -490,7 +520,8 @@ def main(argv=None) -> int:
         print(json.dumps({"scene_source": source, "size": list(size), "seeds": args.seeds, "cameras": args.cameras,
                           "frames": args.frames, "per_pair": {p: {n: {k: v for k, v in s.items() if k != "counts"}
                                                                   for n, s in t.items()} for p, t in per_pair.items()},
-                          "per_scene": rows, "speed": speeds, "lut_build_seconds": lut_s, "targets": targets,
+                          "per_scene": rows, "speed": speeds, "speed_load_average": loads,
+                          "lut_build_seconds": lut_s, "targets": targets,
                           "thesis": THESIS}, allow_nan=True))
     return 0
 
