@@ -60,6 +60,7 @@ def _send(graph, node, publisher, msg):
 
 
 def test_scene_mode_compressed_input_diagnostics_overlay_and_corrupt_jpeg(graph, monkeypatch):
+    from diagnostic_msgs.msg import DiagnosticStatus
     from sensor_msgs.msg import Image
 
     from noise_shadow_ros.core.detect.session import DetectionConfig, open_session
@@ -77,6 +78,7 @@ def test_scene_mode_compressed_input_diagnostics_overlay_and_corrupt_jpeg(graph,
     assert node.value("change_confidence") == 4.0 and node.value("postfilter") is True   # the scene's defaults
     diagnostics = graph.diagnostics()
     labels = graph.collect(Image, f"/{NODE}/labels", 50)
+    frame_stats = graph.collect(DiagnosticStatus, f"/{NODE}/frame_stats", 50)
     publisher = _start(graph, node)
     graph.spin_until(lambda: node.count_subscribers(f"/{NODE}/labels") > 0, what="the node seeing /labels")
     for msg in messages[:3]:
@@ -104,6 +106,15 @@ def test_scene_mode_compressed_input_diagnostics_overlay_and_corrupt_jpeg(graph,
     assert latest["calibration_source"] == "scene" and latest["transfer"] == "srgb"
     assert all(key in latest for key in ("noise_bins_filled", "shadow_lines_learned", "last_noise_refresh", "gain"))
     assert len(built) == 5
+    # the camera is named by its resolved topic; each frame's time is split into its stages, which add up
+    assert {s.hardware_id for a in diagnostics for s in a.status if NODE in s.name} == {"/image_raw/compressed"}
+    graph.spin_until(lambda: len(frame_stats) == len(labels), what="a frame_stats message per labelled frame")
+    for stats in frame_stats:
+        times = {kv.key: float(kv.value) for kv in stats.values if kv.key.endswith("_ms")}
+        assert times["wait_ms"] >= 0 and times["input_ms"] > 0 and times["outputs_ms"] > 0
+        assert times["time_total_ms"] <= times["session_ms"] + 1e-3
+        parts = times["input_ms"] + times["session_ms"] + times["outputs_ms"]
+        assert parts <= times["node_ms"] + 0.01 and times["node_ms"] <= times["latency_ms"] + 0.01
 
     # the same decoded frames through the core's session: identical labels, and the overlay is the core's tint
     session = open_session(DetectionConfig.from_parameters({"calibration_source": "scene", "warmup_frames": WARMUP}))

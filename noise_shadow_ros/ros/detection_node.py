@@ -276,7 +276,11 @@ class DetectionNode(LifecycleBase):
             self._defaults_from = name
         if self._scene:
             self._camera = {}
-            self._hardware_id = self.value("image_topic")
+            # the camera is known by its topic, resolved (/pole7/camera/image_raw: tells cameras in namespaces apart)
+            try:
+                self._hardware_id = self.resolve_topic_name(self.value("image_topic"))
+            except Exception:  # an invalid name: the subscription will say so at activate
+                self._hardware_id = self.value("image_topic")
             return
         config = self._config()
         self._noise, self._illuminant = config.load_profiles()
