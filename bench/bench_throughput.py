@@ -250,13 +250,14 @@ def _node_commands(args, reference: Path | None) -> list[list[str]]:
     return [base + ["--ros-args", "-r", f"__ns:=/cam{k}", *parameters] for k in range(args.cameras)]
 
 
-def _cpu_seconds(pid: int) -> float:
-    """User + system CPU seconds of a process (all its threads) so far, from /proc; nan if unreadable."""
+def _cpu_seconds(pid: int) -> tuple[float, float]:
+    """User + system CPU seconds of a process (all its threads) so far and its minor page faults, from /proc; nan
+    if unreadable."""
     try:
         fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK"), float(fields[7])
     except (OSError, IndexError, ValueError):
-        return float("nan")
+        return float("nan"), float("nan")
 
 
 def _percentile(values, q):
@@ -416,7 +417,9 @@ def run_size(label: str, args, domain_id: int) -> dict:
         window_start = time.monotonic()
         while time.monotonic() < window["end"]:
             executor.spin_once(timeout_sec=0.01)
-        cpu = sum(_cpu_seconds(p.pid) - c for p, c in zip(processes, cpu_start)) / (time.monotonic() - window_start)
+        cpu_end = [_cpu_seconds(p.pid) for p in processes]
+        cpu = sum(e[0] - b[0] for e, b in zip(cpu_end, cpu_start)) / (time.monotonic() - window_start)
+        faults = sum(e[1] - b[1] for e, b in zip(cpu_end, cpu_start))
         load_end = os.getloadavg()[0]
         end = time.monotonic() + 1.0
         while time.monotonic() < end:  # one more second for the last answers
@@ -454,6 +457,7 @@ def run_size(label: str, args, domain_id: int) -> dict:
             "core_median_ms": _percentile(node_times["time_total_ms"], 50),
             "core_p99_ms": _percentile(node_times["time_total_ms"], 99),
             "node_cpu_percent": 100.0 * cpu,
+            "node_page_faults_per_frame": faults / max(n_received, 1),
             "load_average": [round(load_start, 2), round(load_end, 2)],
             "node_frames": [{k[len("frames_"):]: int(v) for k, v in d.items() if k.startswith("frames_")}
                             for d in diagnostics.values()],
@@ -497,7 +501,8 @@ def _fmt_times(r: dict) -> str:
     names = {"wait_ms": "wait", "input_ms": "input", "session_ms": "session", "time_total_ms": "core",
              "outputs_ms": "outputs"}
     cells = [f"{short} {med[key]:.1f}/{p99[key]:.1f}" for key, short in names.items()]
-    return "  ".join(cells) + f"  rcpt {r['receipt_median_ms']:.1f}/{r['receipt_p99_ms']:.1f}"
+    return ("  ".join(cells) + f"  rcpt {r['receipt_median_ms']:.1f}/{r['receipt_p99_ms']:.1f}"
+            + f"  faults/frame {r['node_page_faults_per_frame']:.0f}")
 
 
 def main(argv=None) -> dict:
@@ -576,7 +581,8 @@ def main(argv=None) -> dict:
           "wait: stamp to the node's callback (transport, queue); input: decoding / conversion; session: the core's "
           "session, core: the detection in it; outputs: building and publishing the output messages; node ms: "
           "callback to publication (median); rcpt: the labels' publication to their arrival here. cpu: the node "
-          "process(es), % of one core over the window (200 = both cores); load: 1-minute load average at the "
+          "process(es), % of one core over the window (200 = both cores), faults/frame their minor page faults per "
+          "answered frame; load: 1-minute load average at the "
           "window's start and end (2 cores)")
     summary = {"benchmark": "throughput", "baseline": bool(args.baseline), "rate_hz": RATE_HZ,
                "calibration": args.calibration, "input": args.input, "cameras": args.cameras,
