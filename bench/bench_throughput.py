@@ -45,6 +45,7 @@ numbers vary with its load; the README's figures say the load they were taken at
 
     source scripts/dev-env.sh && python bench/bench_throughput.py [--json] [--sizes 640x480,1920x1080]
         [--calibration scene|lab] [--input raw|jpeg] [--cameras 4 --layout processes|executor] [--seconds 10]
+    python bench/bench_throughput.py --all          # every set-up of issue 16, one after the other (~3 min)
     python bench/bench_throughput.py --baseline     # the same graph with a relay instead: transport alone
 
 Lab calibration, measured on Jazzy (load average 0.4-0.6, 10 s at 30 Hz; received / sent, latency to the labels'
@@ -192,8 +193,9 @@ def host_main(count: int, executor_kind: str, ros_args: list[str]) -> int:
     from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
-    from noise_shadow_ros.ros.detection_node import DetectionNode
+    from noise_shadow_ros.ros.detection_node import DetectionNode, steady_heap
 
+    steady_heap()  # as detection_node's main()
     rclpy.init(args=[sys.argv[0], "--ros-args", *ros_args], signal_handler_options=SignalHandlerOptions.NO)
     stop: list[int] = []
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -544,17 +546,59 @@ def main(argv=None) -> dict:
     parser.add_argument("--baseline", action="store_true",
                         help="transport baseline: a relay that answers each image with a mono8 image, no detection")
     parser.add_argument("--relay", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--all", action="store_true",
+                        help="issue 16's set-ups one after the other: scene calibration, rgb8 640x480 + 1920x1080, "
+                             "JPEG 1920x1080, four cameras at 640x480 as four processes and in one process")
     args = parser.parse_args(argv)
     if args.relay:
         relay_main(args.qos, args.qos_depth)
         return {}
     if args.cameras < 1:
         parser.error("--cameras must be >= 1")
-    if args.baseline and (args.cameras > 1 or args.input != "raw"):
+    if args.baseline and (args.cameras > 1 or args.input != "raw" or args.all):
         parser.error("--baseline relays one raw camera")
     domain_id = random.SystemRandom().randint(101, 200)
     apply_local_dds(domain_id)
-    rows = [run_size(label.strip(), args, domain_id) for label in args.sizes.split(",") if label.strip()]
+    set_ups = SUITE if args.all else [("", {})]
+    runs = []
+    for name, overrides in set_ups:
+        variant = argparse.Namespace(**{**vars(args), **overrides})
+        rows = [run_size(label.strip(), variant, domain_id) for label in variant.sizes.split(",") if label.strip()]
+        _print_rows(name, variant, rows)
+        runs.append({"set_up": name, "calibration": variant.calibration, "input": variant.input,
+                     "cameras": variant.cameras, "layout": variant.layout, "executor": variant.executor,
+                     "results": rows})
+    print("lat: image stamp to the node's publication of its labels (their DDS source timestamp; the target). "
+          "wait: stamp to the node's callback (transport, queue); input: decoding / conversion; session: the core's "
+          "session, core: the detection in it; outputs: building and publishing the output messages; node ms: "
+          "callback to publication (median); rcpt: the labels' publication to their arrival here. cpu: the node "
+          "process(es), % of one core over the window (200 = both cores), faults/frame their minor page faults per "
+          "answered frame; load: 1-minute load average at the window's start and end (2 cores)")
+    summary = {"benchmark": "throughput", "baseline": bool(args.baseline), "rate_hz": RATE_HZ,
+               "profile": args.profile, "qos": args.qos, "publisher_qos": args.publisher_qos,
+               "qos_depth": args.qos_depth, "warmup_frames": args.warmup_frames, "runs": runs,
+               "results": [r for run in runs for r in run["results"]]}
+    if args.all:
+        summary["all_targets_met"] = all(r.get("meets_target", True) for r in summary["results"])
+        print(f"issue 16's node targets: {'all met' if summary['all_targets_met'] else 'NOT all met'}")
+    if args.json:
+        print(json.dumps(summary))
+    return summary
+
+
+#: ``--all``: issue 16's node-side set-ups, one after the other (scene calibration)
+SUITE = (
+    ("rgb8, one camera", {"calibration": "scene", "input": "raw", "cameras": 1, "sizes": "640x480,1920x1080"}),
+    ("JPEG, one camera", {"calibration": "scene", "input": "jpeg", "cameras": 1, "sizes": "1920x1080"}),
+    ("rgb8, four cameras, four processes", {"calibration": "scene", "input": "raw", "cameras": 4,
+                                            "layout": "processes", "sizes": "640x480"}),
+    ("rgb8, four cameras, one process (multi-threaded executor)",
+     {"calibration": "scene", "input": "raw", "cameras": 4, "layout": "executor", "executor": "multi",
+      "sizes": "640x480"}),
+)
+
+
+def _print_rows(name: str, args, rows: list[dict]) -> None:
     if args.baseline:
         what = "BASELINE relay (no detection)"
     elif args.calibration == "scene":
@@ -562,7 +606,7 @@ def main(argv=None) -> dict:
                 f"starts {args.warmup:g} s after the first labels)")
     else:
         what = f"detection_node, lab calibration {args.profile}"
-    print(f"{what}: {args.input} input, {args.cameras} camera(s)"
+    print(("== " + name + "\n" if name else "") + f"{what}: {args.input} input, {args.cameras} camera(s)"
           + (f", layout {rows[0]['layout']}" if args.cameras > 1 else "")
           + f", qos {args.qos} depth {args.qos_depth}, {RATE_HZ:g} Hz {args.publisher_qos} publisher, shared-memory "
           f"DDS; frames: {rows[0]['frames_from'].split(', bilinear')[0]}")
@@ -577,21 +621,6 @@ def main(argv=None) -> dict:
     print("where the time goes, median/p99 ms:")
     for r in rows:
         print(f"{r['size']:>10}  {_fmt_times(r)}")
-    print("lat: image stamp to the node's publication of its labels (their DDS source timestamp; the target). "
-          "wait: stamp to the node's callback (transport, queue); input: decoding / conversion; session: the core's "
-          "session, core: the detection in it; outputs: building and publishing the output messages; node ms: "
-          "callback to publication (median); rcpt: the labels' publication to their arrival here. cpu: the node "
-          "process(es), % of one core over the window (200 = both cores), faults/frame their minor page faults per "
-          "answered frame; load: 1-minute load average at the "
-          "window's start and end (2 cores)")
-    summary = {"benchmark": "throughput", "baseline": bool(args.baseline), "rate_hz": RATE_HZ,
-               "calibration": args.calibration, "input": args.input, "cameras": args.cameras,
-               "layout": args.layout, "executor": args.executor, "profile": args.profile, "qos": args.qos,
-               "publisher_qos": args.publisher_qos, "qos_depth": args.qos_depth,
-               "warmup_frames": args.warmup_frames, "results": rows}
-    if args.json:
-        print(json.dumps(summary))
-    return summary
 
 
 if __name__ == "__main__":

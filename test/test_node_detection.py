@@ -429,3 +429,36 @@ def test_bayer_input_outputs_in_the_input_encoding(graph, frames):
     shadow_free = outputs.received["shadow_free"][0]
     assert shadow_free.encoding == "bayer_rggb8"
     assert np.array_equal(image_to_numpy(shadow_free), image_to_numpy(rgb_to_image(result.shadow_free, "bayer_rggb8")))
+
+
+_HEAP_PROBE = """
+import resource, sys
+from noise_shadow_ros.ros.detection_node import steady_heap
+applied = steady_heap() if sys.argv[1] == "steady" else False
+def one_frame():  # a buffer of a 1080p frame's float64 RGB size (50 MB), written, then freed
+    buffer = bytearray(1920 * 1080 * 3 * 8)
+    return len(buffer)
+for _ in range(3):
+    one_frame()
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+for _ in range(5):
+    one_frame()
+print(applied, (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 5)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt (Linux)")
+def test_steady_heap_reuses_a_1080p_frames_buffers():
+    """With steady_heap (detection_node's main) a 1080p frame's 50 MB buffers come from the heap and are reused: a
+    few page faults a frame instead of one per 4 KiB page (12,150 for 50 MB) as glibc maps each afresh."""
+    import os
+    import subprocess
+
+    env = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_")}
+    faults = {}
+    for mode in ("steady", "default"):
+        out = subprocess.run([sys.executable, "-c", _HEAP_PROBE, mode], env=env, capture_output=True, text=True,
+                             check=True, timeout=120).stdout.split()
+        faults[mode] = (out[0], float(out[1]))
+    assert faults["steady"][0] == "True" and faults["steady"][1] < 100, faults
+    assert faults["default"][1] > 5000, faults  # not vacuous: without it, every frame faults its buffers in again

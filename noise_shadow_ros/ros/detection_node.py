@@ -681,7 +681,36 @@ class DetectionNode(LifecycleBase):
         return session.reference_source
 
 
+#: glibc heap settings of a detection process (bytes). glibc's adaptive mmap threshold stops at 32 MB, so a 1080p
+#: frame's larger temporaries (float64 RGB: 50 MB; 4K float64 RGB: 200 MB) were each mapped afresh and faulted in
+#: page by page: about 10,000 page faults a frame in the scene calibration at 1920x1080, and 10-17 % of its time.
+#: Below this threshold they come from the heap and are reused by the next frame (40 faults a frame).
+HEAP_MMAP_THRESHOLD = 256 * 1024 * 1024
+#: free heap kept at its top before glibc returns it (twice the threshold, as glibc's own rule)
+HEAP_TRIM_THRESHOLD = 2 * HEAP_MMAP_THRESHOLD
+
+
+def steady_heap() -> bool:
+    """Keep freed frame-sized buffers in this process's heap for the next frame (glibc ``mallopt``: see
+    :data:`HEAP_MMAP_THRESHOLD`). ``MALLOC_MMAP_THRESHOLD_`` / ``MALLOC_TRIM_THRESHOLD_`` in the environment, when
+    set, win. Returns whether the settings were applied (False with those variables set, or off glibc)."""
+    import ctypes
+    import ctypes.util
+    import os
+
+    if os.environ.get("MALLOC_MMAP_THRESHOLD_") or os.environ.get("MALLOC_TRIM_THRESHOLD_"):
+        return False
+    try:
+        mallopt = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").mallopt
+    except (OSError, AttributeError):  # not glibc
+        return False
+    m_trim_threshold, m_mmap_threshold = -1, -3  # <malloc.h>
+    return bool(mallopt(m_mmap_threshold, HEAP_MMAP_THRESHOLD)) and bool(
+        mallopt(m_trim_threshold, HEAP_TRIM_THRESHOLD))
+
+
 def main(argv=None) -> int:
     from noise_shadow_ros.ros.runner import run_node
 
+    steady_heap()
     return run_node(DetectionNode, argv)
