@@ -26,7 +26,12 @@ Inputs (``--input``)
 
 Cameras (``--cameras N``): N cameras at 30 Hz each (namespaces ``/cam0`` ...), served by N ``detection_node``
 processes (``--layout processes``, the default) or by N nodes in one process with a multi-threaded executor
-(``--layout executor``; ``--executor single`` for one thread).
+(``--layout executor``, a thread per node; ``--executor single`` for one thread). Processes are the recommended
+layout: the chart-free frame path is Python driving numpy / numba / OpenCV, and in one process the cameras' frame
+paths take turns at the GIL (measured: 2.6 frames/s a camera at 41 % CPU, against 6.1 at 99 % as processes, at
+load 11-15 with speed's core), while processes use both cores; what they cost is memory (``RSS``, printed) and
+one DDS participant each. On a loaded machine N processes also get N shares of the scheduler, one process one:
+compare the layouts on a quiet machine.
 
 Reported per size (all cameras pooled): frames sent in the window, label images received for them, received
 rate per camera, dropped frames (sent in the window, never answered), latency from the image stamp to the
@@ -35,7 +40,8 @@ the node's ``~/frame_stats`` (median / p99 ms): ``wait`` stamp to the node's cal
 ``input`` decoding / conversion to an array, ``session`` the core's session (``core`` is the detection inside
 it, ``time_total_ms``), ``outputs`` building and publishing the output messages, ``rcpt`` the labels'
 publication to their arrival here; plus the node processes' CPU (% of one core, over the window; 200 % is this
-whole 2-core machine) and the 1-minute load average at the start and end of the window. The node subscribes
+whole 2-core machine), their minor page faults per answered frame and resident memory, and the 1-minute load
+average at the start and end of the window. The node subscribes
 with QoS depth 1 (``--qos-depth``: always the newest frame; its default of 5 is for bags played into a pausing
 node) and ``best_available``; only ``labels`` has a subscriber (the other outputs and ``~/overlay`` are not
 built). Targets (issue 16, scene calibration): 1920x1080 rgb8 at 30 Hz with no drops and p99 under 50 ms;
@@ -262,6 +268,17 @@ def _cpu_seconds(pid: int) -> tuple[float, float]:
         return float("nan"), float("nan")
 
 
+def _rss_mb(pid: int) -> float:
+    """Resident memory of a process (MB), from /proc; nan if unreadable."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    except (OSError, ValueError, IndexError):
+        pass
+    return float("nan")
+
+
 def _percentile(values, q):
     return float(np.percentile(values, q)) if len(values) else float("nan")
 
@@ -422,6 +439,7 @@ def run_size(label: str, args, domain_id: int) -> dict:
         cpu_end = [_cpu_seconds(p.pid) for p in processes]
         cpu = sum(e[0] - b[0] for e, b in zip(cpu_end, cpu_start)) / (time.monotonic() - window_start)
         faults = sum(e[1] - b[1] for e, b in zip(cpu_end, cpu_start))
+        rss = sum(_rss_mb(p.pid) for p in processes)
         load_end = os.getloadavg()[0]
         end = time.monotonic() + 1.0
         while time.monotonic() < end:  # one more second for the last answers
@@ -460,6 +478,7 @@ def run_size(label: str, args, domain_id: int) -> dict:
             "core_p99_ms": _percentile(node_times["time_total_ms"], 99),
             "node_cpu_percent": 100.0 * cpu,
             "node_page_faults_per_frame": faults / max(n_received, 1),
+            "node_rss_mb": rss,
             "load_average": [round(load_start, 2), round(load_end, 2)],
             "node_frames": [{k[len("frames_"):]: int(v) for k, v in d.items() if k.startswith("frames_")}
                             for d in diagnostics.values()],
@@ -504,7 +523,7 @@ def _fmt_times(r: dict) -> str:
              "outputs_ms": "outputs"}
     cells = [f"{short} {med[key]:.1f}/{p99[key]:.1f}" for key, short in names.items()]
     return ("  ".join(cells) + f"  rcpt {r['receipt_median_ms']:.1f}/{r['receipt_p99_ms']:.1f}"
-            + f"  faults/frame {r['node_page_faults_per_frame']:.0f}")
+            + f"  faults/frame {r['node_page_faults_per_frame']:.0f}  RSS {r['node_rss_mb']:.0f} MB")
 
 
 def main(argv=None) -> dict:
@@ -573,7 +592,7 @@ def main(argv=None) -> dict:
           "session, core: the detection in it; outputs: building and publishing the output messages; node ms: "
           "callback to publication (median); rcpt: the labels' publication to their arrival here. cpu: the node "
           "process(es), % of one core over the window (200 = both cores), faults/frame their minor page faults per "
-          "answered frame; load: 1-minute load average at the window's start and end (2 cores)")
+          "answered frame, RSS their resident memory at the window's end (summed); load: 1-minute load average at the window's start and end (2 cores)")
     summary = {"benchmark": "throughput", "baseline": bool(args.baseline), "rate_hz": RATE_HZ,
                "profile": args.profile, "qos": args.qos, "publisher_qos": args.publisher_qos,
                "qos_depth": args.qos_depth, "warmup_frames": args.warmup_frames, "runs": runs,
