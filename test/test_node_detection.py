@@ -462,3 +462,33 @@ def test_steady_heap_reuses_a_1080p_frames_buffers():
         faults[mode] = (out[0], float(out[1]))
     assert faults["steady"][0] == "True" and faults["steady"][1] < 100, faults
     assert faults["default"][1] > 5000, faults  # not vacuous: without it, every frame faults its buffers in again
+
+
+_TRIM_PROBE = """
+from noise_shadow_ros.ros.detection_node import steady_heap, trim_heap
+def rss_mb():
+    for line in open("/proc/self/status"):
+        if line.startswith("VmRSS"):
+            return int(line.split()[1]) / 1024
+assert steady_heap()
+warm_up = [bytearray(6 * 1024 * 1024) for _ in range(60)]  # a warm-up's frames: 360 MB, written
+keep = bytearray(1024)  # something allocated after them, so the heap's top cannot simply shrink
+del warm_up
+held = rss_mb()
+trimmed = trim_heap()
+print(held, trimmed, rss_mb())
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's malloc_trim (Linux)")
+def test_trim_heap_returns_what_a_warm_up_freed():
+    """With steady_heap the freed warm-up frames stay resident; trim_heap (the node calls it when the warm-up or a
+    reference is done) gives them back."""
+    import os
+    import subprocess
+
+    env = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_")}
+    out = subprocess.run([sys.executable, "-c", _TRIM_PROBE], env=env, capture_output=True, text=True, check=True,
+                         timeout=120).stdout.split()
+    held, trimmed, after = float(out[0]), out[1], float(out[2])
+    assert trimmed == "True" and held - after > 300, out  # the 360 MB went back

@@ -574,6 +574,7 @@ class DetectionNode(LifecycleBase):
             self._counts["reference"] += 1
             if not session.collecting_reference:
                 reference = session.reference
+                trim_heap()  # what the warm-up / reference frames held goes back to the system (steady_heap)
                 self.get_logger().info(f"reference ready: {session.reference_source} "
                                        f"({reference.shape[1]}x{reference.shape[0]})")
         if result is None:
@@ -690,23 +691,40 @@ HEAP_MMAP_THRESHOLD = 256 * 1024 * 1024
 HEAP_TRIM_THRESHOLD = 2 * HEAP_MMAP_THRESHOLD
 
 
+def _libc():
+    import ctypes
+    import ctypes.util
+
+    try:
+        return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+    except OSError:
+        return None
+
+
 def steady_heap() -> bool:
     """Keep freed frame-sized buffers in this process's heap for the next frame (glibc ``mallopt``: see
     :data:`HEAP_MMAP_THRESHOLD`). ``MALLOC_MMAP_THRESHOLD_`` / ``MALLOC_TRIM_THRESHOLD_`` in the environment, when
-    set, win. Returns whether the settings were applied (False with those variables set, or off glibc)."""
-    import ctypes
-    import ctypes.util
+    set, win. Returns whether the settings were applied (False with those variables set, or off glibc).
+
+    The heap then also keeps what a one-off peak freed (the scene calibration's warm-up: 6.7 GB at 1080p with 60
+    frames, 2.5 GB of it still resident afterwards), so the node calls :func:`trim_heap` after each warm-up or
+    reference (back to 0.75 GB, what it is without these settings)."""
     import os
 
     if os.environ.get("MALLOC_MMAP_THRESHOLD_") or os.environ.get("MALLOC_TRIM_THRESHOLD_"):
         return False
-    try:
-        mallopt = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").mallopt
-    except (OSError, AttributeError):  # not glibc
+    mallopt = getattr(_libc(), "mallopt", None)
+    if mallopt is None:  # not glibc
         return False
     m_trim_threshold, m_mmap_threshold = -1, -3  # <malloc.h>
     return bool(mallopt(m_mmap_threshold, HEAP_MMAP_THRESHOLD)) and bool(
         mallopt(m_trim_threshold, HEAP_TRIM_THRESHOLD))
+
+
+def trim_heap() -> bool:
+    """Return the heap's free pages to the system (glibc ``malloc_trim(0)``, a few ms): after a one-off peak."""
+    trim = getattr(_libc(), "malloc_trim", None)
+    return bool(trim(0)) if trim is not None else False
 
 
 def main(argv=None) -> int:
