@@ -28,8 +28,8 @@ Cameras (``--cameras N``): N cameras at 30 Hz each (namespaces ``/cam0`` ...), s
 processes (``--layout processes``, the default) or by N nodes in one process with a multi-threaded executor
 (``--layout executor``, a thread per node; ``--executor single`` for one thread). Processes are the recommended
 layout: the chart-free frame path is Python driving numpy / numba / OpenCV, and in one process the cameras' frame
-paths take turns at the GIL (measured: 2.6 frames/s a camera at 41 % CPU, against 6.1 at 99 % as processes, at
-load 11-15 with speed's core), while processes use both cores; what they cost is memory (``RSS``, printed) and
+paths take turns at the GIL (measured on main 7f8d15a at load 12-16: 2.7 frames/s a camera at 39 % CPU, against
+8.2 at 99 % as processes), while processes use both cores; what they cost is memory (``RSS``, printed) and
 one DDS participant each. On a loaded machine N processes also get N shares of the scheduler, one process one:
 compare the layouts on a quiet machine.
 
