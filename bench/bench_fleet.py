@@ -25,6 +25,11 @@ thread):
     dashboard) started for this run and warmed up (every worker ran a job), so the figures are the steady state
     of a running cluster; its start-up is reported apart. Only one cluster exists at a time (none idles beside
     the one measured). The client's process also holds the scheduler and the nannies ("client CPU");
+``2 plain processes`` (the machine's ceiling, not a product way)
+    the jobs split over two spawned Python processes of this bench (``concurrent.futures``, each warmed up with a
+    job first), no Dask at all: what two cores of this machine give for two copies of the same work. Its
+    speed-up over serial is the most any 2-worker fleet can reach here; on this VM both cores busy cost each
+    frame more CPU than one alone (shared caches, memory, the host), which is why it is measured and not assumed;
 ``1 worker, Dask defaults`` (``--dask-defaults``)
     as ``1 worker`` but with Dask's own profiler and monitor settings in place of ``DASK_CONFIG``'s.
 
@@ -105,6 +110,33 @@ def _cpu(pids) -> float:
     return total
 
 
+def _warm(job, out: str) -> None:
+    from noise_shadow_ros import fleet
+
+    fleet.run_job(job, out)
+
+
+def _plain_once(jobs, out: Path, processes: int, warm_out: Path) -> dict:
+    """The jobs on ``processes`` plain spawned processes (no Dask): the machine's own ceiling for the speed-up."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from noise_shadow_ros import fleet
+
+    with ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context("spawn")) as pool:
+        list(pool.map(_warm, [jobs[0]] * processes, [str(warm_out / f"p{k}") for k in range(processes)]))
+        pids = list(pool._processes)  # noqa: SLF001 (the pool's own processes, for their CPU time)
+        cpu0 = _cpu(pids)
+        t0 = time.perf_counter()
+        rows = list(pool.map(fleet.run_job, jobs, [str(out)] * len(jobs)))
+        wall = time.perf_counter() - t0
+        used = _cpu(pids) - cpu0
+    bad = [r["name"] for r in rows if r["status"] != "ok"]
+    if bad:
+        raise RuntimeError(f"2 plain processes: jobs failed: {bad}")
+    return {"wall": wall, "rows": rows, "used": used}
+
+
 def _fleet_once(jobs, out: Path, workers: int, dask_config, warm_out: Path) -> dict:
     """Start a LocalCluster of ``workers``, warm every worker with one job, then time one fleet run; close it.
     One cluster at a time, so that no idle scheduler, nanny or worker of another one takes CPU meanwhile."""
@@ -143,7 +175,7 @@ def run(n_bags: int, size, frames: int, repeats: int, dask_defaults: bool = Fals
     params = str(ROOT / "config" / "detection.yaml")
     result: dict = {"bags": n_bags, "size": f"{w}x{h}", "frames_per_bag": None, "repeats": repeats,
                     "cpu_count": os.cpu_count(), "load_average_start": os.getloadavg()}
-    ways = {"serial": None, "1 worker": (1, None), "2 workers": (2, None)}
+    ways = {"serial": None, "1 worker": (1, None), "2 workers": (2, None), "2 plain processes": "plain"}
     if dask_defaults:
         ways["1 worker, Dask defaults"] = (1, DASK_DEFAULTS)
     with tempfile.TemporaryDirectory() as tmp:
@@ -161,8 +193,9 @@ def run(n_bags: int, size, frames: int, repeats: int, dask_defaults: bool = Fals
         task_cpu: dict[str, list[float]] = {k: [] for k in ways}   # ms of the task thread's CPU per frame
         task_wall: dict[str, list[float]] = {k: [] for k in ways}  # ms of the task's wall time per frame
         process_cpu: dict[str, list[float]] = {k: [] for k in ways}  # ms per frame: this process / the workers
-        client_cpu: dict[str, list[float]] = {k: [] for k in ways if k != "serial"}  # ms per bag, this process
-        startup: dict[str, list[float]] = {k: [] for k in ways if k != "serial"}
+        fleets = [k for k in ways if isinstance(ways[k], tuple)]
+        client_cpu: dict[str, list[float]] = {k: [] for k in fleets}  # ms per bag, this process
+        startup: dict[str, list[float]] = {k: [] for k in fleets}
         order = list(ways)
         idle: list[float] = []
         for r in range(repeats):
@@ -173,6 +206,9 @@ def run(n_bags: int, size, frames: int, repeats: int, dask_defaults: bool = Fals
                     cpu0 = time.process_time()
                     run_ = _serial(jobs, out)
                     wall, rows, used = run_["wall"], run_["rows"], time.process_time() - cpu0
+                elif ways[way] == "plain":
+                    run_ = _plain_once(jobs, out, 2, tmp / f"warm_{r}_plain")
+                    wall, rows, used = run_["wall"], run_["rows"], run_["used"]
                 else:
                     n, config = ways[way]
                     run_ = _fleet_once(jobs, out, n, config, tmp / f"warm_{r}_{way.replace(' ', '_')}")
@@ -221,6 +257,9 @@ def run(n_bags: int, size, frames: int, repeats: int, dask_defaults: bool = Fals
     result["speedup_1_worker"] = medians["serial"] / medians["1 worker"]
     result["speedup_2_workers"] = medians["serial"] / medians["2 workers"]
     result["speedup_2_vs_1_worker"] = medians["1 worker"] / medians["2 workers"]
+    result["speedup_2_plain_processes"] = medians["serial"] / medians["2 plain processes"]
+    result["speedup_2_workers_per_repeat"] = [s_ / w_ for s_, w_ in zip(walls["serial"], walls["2 workers"])]
+    result["speedup_2_plain_per_repeat"] = [s_ / w_ for s_, w_ in zip(walls["serial"], walls["2 plain processes"])]
     result["overhead_ms_per_task"] = med(idle)
     result["overhead_ms_per_task_runs"] = idle
     result["wall_difference_ms_per_bag_1_worker_vs_serial"] = 1e3 * (medians["1 worker"] - medians["serial"]) / n_bags
@@ -268,6 +307,10 @@ def main(argv=None) -> int:
           f"serial {r['wall_difference_ms_per_bag_1_worker_vs_serial']:.0f} ms per bag), a no-op task "
           f"{r['noop_task_ms_2_workers']:.1f} ms; cluster start-up {r['startup_s']['1 worker']:.1f} s (1 worker), "
           f"{r['startup_s']['2 workers']:.1f} s (2)")
+    print(f"2 workers reach {r['speedup_2_workers'] / r['speedup_2_plain_processes']:.0%} of the machine's own "
+          f"ceiling (2 plain processes, no Dask: {r['speedup_2_plain_processes']:.2f}x over serial); per repeat, "
+          f"2 workers " + " ".join(f"{x:.2f}" for x in r["speedup_2_workers_per_repeat"]) + "x, plain "
+          + " ".join(f"{x:.2f}" for x in r["speedup_2_plain_per_repeat"]) + "x")
     print(f"the labels' digest by reading the output bag again (the task before this fix): "
           f"{r['digest_by_reading_again_ms_per_frame']:.2f} ms CPU per frame")
     print(f"per frame: serial end to end {r['serial_ms_per_input_frame']:.1f} ms; "
