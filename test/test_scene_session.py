@@ -251,3 +251,24 @@ def test_decision_steps_reach_the_lab_detector_and_bad_names_are_refused():
     assert session.detector.steps == ("enclosed_holes", "hull")
     with pytest.raises(ValueError, match="'decision_steps': below_umbra not among enclosed_holes, hull"):
         DetectionConfig.from_parameters({"profile": "indoor_halogen", "decision_steps": "below_umbra"})
+
+
+def test_the_pipeline_keeps_the_reference_at_its_shadow_pixels_from_before_the_update():
+    """The session's shadow-free image (4.20) reads the reference at the shadow pixels as it was before the frame's
+    background update, kept by the pipeline at those pixels only (no full copy of the background a frame)."""
+    from noise_shadow_ros.core.scene.pipeline import LABEL_SHADOW, VideoPipeline
+
+    frames, _, shadows = scene_frames()
+    pipeline = VideoPipeline(transfer="srgb")
+    pipeline.calibrate(frames[:WARMUP])
+    pipeline.process(frames[WARMUP])
+    assert pipeline.last_shadow_reference is None          # off unless asked for
+    pipeline.keep_shadow_reference = True
+    seen = 0
+    for k in range(WARMUP + 1, len(frames)):
+        before = pipeline.background.background.copy()
+        labels = pipeline.process(frames[k])
+        shadow = labels == LABEL_SHADOW
+        np.testing.assert_array_equal(pipeline.last_shadow_reference, before[shadow])
+        seen += int(shadow.sum())
+    assert seen > 100

@@ -535,7 +535,7 @@ class SceneSession:
 
         pipeline = self.pipeline
         t0 = time.perf_counter()
-        reference = pipeline.background.background.copy()
+        pipeline.keep_shadow_reference = True   # the reference at the shadow pixels only, not a full copy
         noise_before = pipeline.encoded_noise
         try:
             labels = pipeline.process(rgb)
@@ -550,7 +550,7 @@ class SceneSession:
         shadow_free = np.array(rgb, copy=True)
         if np.any(shadow):
             # the shadow-free value in the frame's exposure: the reference times the frame's gain, encoded (4.20)
-            lit = pipeline.transfer.encode(reference[shadow] * np.asarray(pipeline.last_gain, np.float32),
+            lit = pipeline.transfer.encode(pipeline.last_shadow_reference * np.asarray(pipeline.last_gain, np.float32),
                                            pipeline.max_value)
             info = np.iinfo(rgb.dtype)
             shadow_free[shadow] = np.clip(np.rint(lit), info.min, info.max).astype(rgb.dtype)

@@ -518,6 +518,8 @@ class VideoPipeline:
         self._base_band = 0
         self.stats = PipelineStats()
         self.keep_details = False   # True: process() keeps classify_scene's intermediate decisions in last_details
+        self.keep_shadow_reference = False  # True: process() keeps the reference at its shadow pixels
+        self.last_shadow_reference = None
         self.last_details: dict | None = None
         self.roi: np.ndarray | None = None
 
@@ -677,6 +679,9 @@ class VideoPipeline:
             self.stats.detector = "classify_scene"
             if self.last_details is not None:
                 self.last_details.update(linear=linear, reference=reference.copy())
+        # the reference at the shadow pixels before this frame's update, for a shadow-free image (4.20): a copy of
+        # those pixels only (``keep_shadow_reference``; the detection session sets it), not of the whole background
+        self.last_shadow_reference = reference[labels == LABEL_SHADOW] if self.keep_shadow_reference else None
         learning_labels = labels
         if roi is not None:  # outside: never learned from (the background keeps its value there)
             learning_labels = labels.copy()
