@@ -154,6 +154,9 @@ def test_save_and_resume_gives_the_labels_of_the_session_that_kept_going(tmp_pat
     assert 0 < float(session.pipeline.shadow.shadow_ratio(grey)[1]) < 1
     resumed = open_session(_config(calibration_state=str(tmp_path / "state")))
     assert resumed.calibrated and "resumed" in resumed.diagnostics()["learning"]
+    for name in ("attached_share", "shadow_direction", "shadow"):   # every learner's state came back
+        for key, value in getattr(session.pipeline, name).state_arrays().items():
+            np.testing.assert_array_equal(getattr(resumed.pipeline, name).state_arrays()[key], value, err_msg=key)
     for f in frames[16:]:
         a, b = session.add(f), resumed.add(f)
         assert b is not None
@@ -272,3 +275,38 @@ def test_the_pipeline_keeps_the_reference_at_its_shadow_pixels_from_before_the_u
         np.testing.assert_array_equal(pipeline.last_shadow_reference, before[shadow])
         seen += int(shadow.sum())
     assert seen > 100
+
+
+def test_the_attached_steps_counts_are_saved_and_resumed(tmp_path):
+    """The attached-shadow step's running counts (SweptShare: what a flat swept pixel in this scene usually is)
+    are part of the saved scene state; a state written before they were saved resumes with fresh counts."""
+    import zipfile
+
+    from noise_shadow_ros.core.scene.pipeline import VideoPipeline
+    from noise_shadow_ros.core.scene.state import STATE_FILE, load_scene_state, save_scene_state
+
+    frames, _, _ = scene_frames()
+    pipeline = VideoPipeline(transfer="srgb")
+    pipeline.calibrate(frames[:WARMUP])
+    pipeline.attached_share.cast, pipeline.attached_share.object = 123.5, 7.25
+    assert pipeline.attached_share.flat_is_shadow() is False     # below min_evidence (200)
+    pipeline.attached_share.update(150, 0)
+    assert pipeline.attached_share.flat_is_shadow() is True
+    expected = (pipeline.attached_share.cast, pipeline.attached_share.object)
+    save_scene_state(pipeline, tmp_path / "state")
+    resumed = VideoPipeline(transfer="srgb")
+    load_scene_state(resumed, tmp_path / "state")
+    assert (resumed.attached_share.cast, resumed.attached_share.object) == expected
+    assert resumed.attached_share.flat_is_shadow() is True
+    # an older state (no counts): resumes, with the counts of a fresh pipeline
+    older = tmp_path / "older"
+    older.mkdir()
+    for f in (tmp_path / "state").iterdir():
+        (older / f.name).write_bytes(f.read_bytes())
+    with np.load(tmp_path / "state" / STATE_FILE, allow_pickle=False) as data:
+        arrays = {k: data[k] for k in data.files if not k.startswith("attached_")}
+    np.savez(older / STATE_FILE, **arrays)
+    assert not any(n.startswith("attached_") for n in zipfile.ZipFile(older / STATE_FILE).namelist())
+    fresh = VideoPipeline(transfer="srgb")
+    load_scene_state(fresh, older)
+    assert (fresh.attached_share.cast, fresh.attached_share.object) == (0.0, 0.0)

@@ -185,6 +185,15 @@ class SweptShare:
     def flat_is_shadow(self) -> bool:
         return self.cast + self.object >= self.min_evidence and self.p_cast > 0.5
 
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        """The running counts, as plain arrays for a saved scene state."""
+        return {"attached_cast": np.array(self.cast), "attached_object": np.array(self.object)}
+
+    def restore_state(self, state) -> None:
+        """Put back :meth:`state_arrays`' counts; a state without them (older) leaves the counts as they are."""
+        if "attached_cast" in state and "attached_object" in state:
+            self.cast, self.object = float(state["attached_cast"]), float(state["attached_object"])
+
 
 def attached_shadow_step(change: np.ndarray, swept: np.ndarray, image, reference, image_variance,
                          radius: int = 3, min_snr: float = 2.0, cast_correlation: float = 0.6,

@@ -84,6 +84,18 @@ class ShadowDirection:
         self._weight = 0.0
         self._frames = 0.0
 
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        """The running sums, as plain arrays for a saved scene state."""
+        return {"direction_sum": self._sum, "direction_sum2": self._sum2,
+                "direction_weight": np.array(self._weight), "direction_frames": np.array(self._frames)}
+
+    def restore_state(self, state) -> None:
+        """Put back :meth:`state_arrays`' sums."""
+        self._sum = np.asarray(state["direction_sum"], dtype=float).copy()
+        self._sum2 = np.asarray(state["direction_sum2"], dtype=float).copy()
+        self._weight = float(state["direction_weight"])
+        self._frames = float(state["direction_frames"])
+
     def update(self, change: np.ndarray, shadow: np.ndarray) -> None:
         offset, weight = shadow_offsets(change, shadow, backend=self.backend)
         keep = 1.0 - self.forgetting

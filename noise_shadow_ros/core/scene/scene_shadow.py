@@ -335,6 +335,24 @@ class SceneShadowModel:
             ok.ravel()[index[~good]] = False
         return ok, log_ratio
 
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        """What the model has learned (its histograms and update count), as plain arrays for a saved scene state."""
+        return {"shadow_hist_g": self._hist_g, "shadow_hist_kr": self._hist_kr, "shadow_hist_kb": self._hist_kb,
+                "shadow_updates": np.array(self.updates)}
+
+    def restore_state(self, state, source: str = "state") -> None:
+        """Put back :meth:`state_arrays`; ``ValueError`` naming ``source`` when its grid is not this model's."""
+        for name, hist in (("shadow_hist_g", self._hist_g), ("shadow_hist_kr", self._hist_kr),
+                           ("shadow_hist_kb", self._hist_kb)):
+            if np.shape(state[name]) != hist.shape:
+                raise ValueError(f"calibration state {source!r}: the shadow model's grid differs from this one's "
+                                 f"({name} {np.shape(state[name])}, here {hist.shape})")
+        self._hist_g[...] = state["shadow_hist_g"]
+        self._hist_kr[...] = state["shadow_hist_kr"]
+        self._hist_kb[...] = state["shadow_hist_kb"]
+        self.updates = int(state["shadow_updates"])
+        self._cache = None
+
     def update(self, image: np.ndarray, background: np.ndarray, noise=None, mask: np.ndarray | None = None,
                sigmas: tuple | None = None) -> int:
         """Learn from one frame against the shadow-free ``background`` (both linear RGB). Returns the number of

@@ -9,7 +9,7 @@
   :class:`~noise_shadow_ros.core.illuminant.profile.IlluminantProfile` (one line per chromaticity bin of the
   scene shadow model, ``provenance.source: scene-estimated``; in linear DN, as the model sees them);
 - ``scene_state.npz``: the arrays a resumed pipeline needs (the shadow-free background, each pixel's own extra
-  variance, the shadow model's histograms, the shadow direction, the shake estimate), plain arrays only
+  variance, the shadow model's histograms, the shadow direction, the attached step's counts, the shake estimate), plain arrays only
   (``allow_pickle=False`` on reading).
 
 :func:`load_scene_state` puts them back into a :class:`~noise_shadow_ros.core.scene.pipeline.VideoPipeline` built
@@ -67,7 +67,6 @@ def save_scene_state(pipeline, folder: str | os.PathLike, camera: dict | None = 
     written["illuminant_profile"] = scene_illuminant_profile(pipeline.shadow, camera,
                                                             pipeline.transfer.name).save(
         folder / "illuminant_profile.yaml")
-    shadow, direction = pipeline.shadow, pipeline.shadow_direction
     arrays = {
         "version": np.array(_STATE_VERSION),
         "transfer": np.array(pipeline.transfer.name),
@@ -78,11 +77,11 @@ def save_scene_state(pipeline, folder: str | os.PathLike, camera: dict | None = 
         "reference_frames": np.array(pipeline.reference_frames),
         "jitter_px": np.array(pipeline.jitter_px),
         "last_gain": np.asarray(pipeline.last_gain, dtype=np.float64),
-        "shadow_hist_g": shadow._hist_g, "shadow_hist_kr": shadow._hist_kr, "shadow_hist_kb": shadow._hist_kb,
-        "shadow_updates": np.array(shadow.updates),
-        "direction_sum": direction._sum, "direction_sum2": direction._sum2,
-        "direction_weight": np.array(direction._weight), "direction_frames": np.array(direction._frames),
+        **pipeline.shadow.state_arrays(),
+        **pipeline.shadow_direction.state_arrays(),
     }
+    if pipeline.attached_share is not None:
+        arrays.update(pipeline.attached_share.state_arrays())   # the attached step's running counts
     arrays.update(pipeline.comparison_state())   # the change test's noise, refreshed a band per frame
     buffer = io.BytesIO()
     np.savez(buffer, **arrays)
@@ -114,9 +113,9 @@ def load_scene_state(pipeline, folder: str | os.PathLike) -> None:
     if str(state["transfer"]) != pipeline.transfer.name or float(state["max_value"]) != pipeline.max_value:
         raise ValueError(f"calibration state {str(folder)!r} was learned with transfer {state['transfer']} and full "
                          f"scale {float(state['max_value']):g}, not {pipeline.transfer.name} / {pipeline.max_value:g}")
-    shadow = pipeline.shadow
-    if state["shadow_hist_g"].shape != shadow._hist_g.shape:
-        raise ValueError(f"calibration state {str(state_path)!r}: the shadow model's grid differs from this one's")
+    for name in ("shadow_hist_g", "shadow_hist_kr", "shadow_hist_kb"):
+        if np.shape(state.get(name)) != pipeline.shadow.state_arrays()[name].shape:
+            raise ValueError(f"calibration state {str(state_path)!r}: the shadow model's grid differs from this one's")
     noise = SceneNoise.from_document(load_yaml(noise_path, what="scene noise"), source=str(noise_path))
     pipeline.encoded_noise = noise
     pipeline.noise = TabulatedNoise(LinearisedNoise(noise, pipeline.transfer), pipeline.max_value)
@@ -126,15 +125,9 @@ def load_scene_state(pipeline, folder: str | os.PathLike) -> None:
     pipeline.reference_frames = float(state["reference_frames"])
     pipeline.jitter_px = float(state["jitter_px"])
     pipeline.last_gain = np.asarray(state["last_gain"], dtype=np.float64)
-    shadow._hist_g[...] = state["shadow_hist_g"]
-    shadow._hist_kr[...] = state["shadow_hist_kr"]
-    shadow._hist_kb[...] = state["shadow_hist_kb"]
-    shadow.updates = int(state["shadow_updates"])
-    shadow._cache = None
-    direction = pipeline.shadow_direction
-    direction._sum = np.asarray(state["direction_sum"], dtype=float).copy()
-    direction._sum2 = np.asarray(state["direction_sum2"], dtype=float).copy()
-    direction._weight = float(state["direction_weight"])
-    direction._frames = float(state["direction_frames"])
+    pipeline.shadow.restore_state(state, str(state_path))
+    pipeline.shadow_direction.restore_state(state)
+    if pipeline.attached_share is not None:
+        pipeline.attached_share.restore_state(state)   # absent (an older state): the counts start afresh
     pipeline.restore_comparison_state(state)     # absent (an older state): computed whole at the next frame
     pipeline._detector = None
