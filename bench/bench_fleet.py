@@ -110,12 +110,6 @@ def _cpu(pids) -> float:
     return total
 
 
-def _warm(job, out: str) -> None:
-    from noise_shadow_ros import fleet
-
-    fleet.run_job(job, out)
-
-
 def _plain_once(jobs, out: Path, processes: int, warm_out: Path) -> dict:
     """The jobs on ``processes`` plain spawned processes (no Dask): the machine's own ceiling for the speed-up."""
     import multiprocessing
@@ -124,7 +118,7 @@ def _plain_once(jobs, out: Path, processes: int, warm_out: Path) -> dict:
     from noise_shadow_ros import fleet
 
     with ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context("spawn")) as pool:
-        list(pool.map(_warm, [jobs[0]] * processes, [str(warm_out / f"p{k}") for k in range(processes)]))
+        list(pool.map(fleet.run_job, [jobs[0]] * processes, [str(warm_out / f"p{k}") for k in range(processes)]))
         pids = list(pool._processes)  # noqa: SLF001 (the pool's own processes, for their CPU time)
         cpu0 = _cpu(pids)
         t0 = time.perf_counter()

@@ -344,9 +344,9 @@ class SceneShadowModel:
         """Put back :meth:`state_arrays`; ``ValueError`` naming ``source`` when its grid is not this model's."""
         for name, hist in (("shadow_hist_g", self._hist_g), ("shadow_hist_kr", self._hist_kr),
                            ("shadow_hist_kb", self._hist_kb)):
-            if np.shape(state[name]) != hist.shape:
+            if np.shape(state.get(name)) != hist.shape:
                 raise ValueError(f"calibration state {source!r}: the shadow model's grid differs from this one's "
-                                 f"({name} {np.shape(state[name])}, here {hist.shape})")
+                                 f"({name} {np.shape(state.get(name))}, here {hist.shape})")
         self._hist_g[...] = state["shadow_hist_g"]
         self._hist_kr[...] = state["shadow_hist_kr"]
         self._hist_kb[...] = state["shadow_hist_kb"]

@@ -113,10 +113,10 @@ def load_scene_state(pipeline, folder: str | os.PathLike) -> None:
     if str(state["transfer"]) != pipeline.transfer.name or float(state["max_value"]) != pipeline.max_value:
         raise ValueError(f"calibration state {str(folder)!r} was learned with transfer {state['transfer']} and full "
                          f"scale {float(state['max_value']):g}, not {pipeline.transfer.name} / {pipeline.max_value:g}")
-    for name in ("shadow_hist_g", "shadow_hist_kr", "shadow_hist_kb"):
-        if np.shape(state.get(name)) != pipeline.shadow.state_arrays()[name].shape:
-            raise ValueError(f"calibration state {str(state_path)!r}: the shadow model's grid differs from this one's")
     noise = SceneNoise.from_document(load_yaml(noise_path, what="scene noise"), source=str(noise_path))
+    # first of what changes the pipeline: it checks its grid before it changes anything, so a state that does not
+    # fit leaves the pipeline as it was
+    pipeline.shadow.restore_state(state, str(state_path))
     pipeline.encoded_noise = noise
     pipeline.noise = TabulatedNoise(LinearisedNoise(noise, pipeline.transfer), pipeline.max_value)
     pipeline.background.background = np.asarray(state["background"], dtype=np.float32).copy()
@@ -125,7 +125,6 @@ def load_scene_state(pipeline, folder: str | os.PathLike) -> None:
     pipeline.reference_frames = float(state["reference_frames"])
     pipeline.jitter_px = float(state["jitter_px"])
     pipeline.last_gain = np.asarray(state["last_gain"], dtype=np.float64)
-    pipeline.shadow.restore_state(state, str(state_path))
     pipeline.shadow_direction.restore_state(state)
     if pipeline.attached_share is not None:
         pipeline.attached_share.restore_state(state)   # absent (an older state): the counts start afresh
