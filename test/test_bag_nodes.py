@@ -33,7 +33,7 @@ RELIABLE = [{"reliability": "reliable", "durability": "volatile", "depth": 10}]
 
 @pytest.fixture
 def ros():
-    harness = RosHarness()
+    harness = RosHarness(single_threaded=True)  # as the console scripts run the nodes (runner.py)
     yield harness
     harness.close()
 
@@ -102,15 +102,17 @@ def test_player_to_recorder_round_trip_keeps_bytes_order_and_timing(ros, tmp_pat
     # bytes and order per topic (DDS orders a topic's messages; across topics 10 ms apart, load may swap them)
     for topic in ("/cam/image", "/cam/note"):
         assert [m.data for m in recorded if m.topic == topic] == [d for t, d, _ in written if t == topic]
-    # original timing at rate 2: 11 gaps of 20 ms -> 110 ms of wall time
-    times = np.sort([m.log_time_ns for m in recorded]) / 1e9
-    span_s = times[-1] - times[0]
-    expected_s = (written[-1][2] - written[0][2]) / 1e9 / 2.0
-    assert 0.8 * expected_s <= span_s  # not faster than the rate
-    # not slower: judged on the median gap, since one message that DDS resends (reliable, a sample lost on a
-    # loaded machine) arrives up to a heartbeat period (~1 s) late and stretches the span alone (seen in CI)
-    expected_gap = expected_s / (len(written) - 1)
-    assert np.median(np.diff(times)) <= 2.0 * expected_gap + 0.005
+    # original timing at rate 2: the player's pace, judged on the publisher's source timestamps (the recorder
+    # stores them as publish time) so delivery delays on a loaded machine do not count, and by the median of
+    # the pairwise slopes (Theil-Sen) so one message the player's thread sent late does not either
+    by_bag = {d: t for _, d, t in written}
+    bag_s = np.array([by_bag[m.data] for m in recorded]) / 1e9
+    sent_s = np.array([m.publish_time_ns for m in recorded]) / 1e9
+    assert all(m.publish_time_ns != m.log_time_ns for m in recorded)  # a source timestamp, not the receipt time
+    assert np.all(sent_s <= np.array([m.log_time_ns for m in recorded]) / 1e9 + 0.001)  # sent before received
+    i, j = np.triu_indices(len(recorded), 1)
+    slope = np.median((sent_s[j] - sent_s[i]) / (bag_s[j] - bag_s[i]))
+    assert 0.8 / 2.0 <= slope <= 1.25 / 2.0, slope  # wall s per bag s at rate 2
     # the recorder stored the player's offered QoS and the type hash
     assert qos_profiles_from_yaml(info.offered_qos_profiles)[0]["reliability"] == "reliable"
     assert info.type_hash.startswith("RIHS01_")

@@ -15,7 +15,7 @@ from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 from rcl_interfaces.srv import SetParameters
 from rclpy.context import Context
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -27,10 +27,14 @@ from noise_shadow_ros.ros.lifecycle_base import OK, WARN, LifecycleBase
 class RosHarness:
     """A context, an executor spinning in a thread, a client node, and helpers to call services."""
 
-    def __init__(self):
+    def __init__(self, single_threaded: bool = False):
         self.context = Context()
         rclpy.init(context=self.context)
-        self.executor = MultiThreadedExecutor(num_threads=3, context=self.context)
+        # single_threaded: the executor the console scripts run (runner.py). rclpy's MultiThreadedExecutor
+        # spins its wait loop busily (ros2/rclpy#1452), which starves other Python threads of the GIL:
+        # the bag player's thread woke up to 0.3 s late under it on a quiet machine
+        self.executor = (SingleThreadedExecutor(context=self.context) if single_threaded
+                         else MultiThreadedExecutor(num_threads=3, context=self.context))
         self.nodes: list = []
         self.client = self.add(Node("test_client", context=self.context))
         self._thread = threading.Thread(target=self._spin, daemon=True)

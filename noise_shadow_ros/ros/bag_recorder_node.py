@@ -217,15 +217,20 @@ class BagRecorderNode(LifecycleBase):
             self._discovery_timer.cancel()
 
     def _make_callback(self, topic: str):
-        def callback(data: bytes) -> None:
+        def callback(data: bytes, info) -> None:  # two arguments: rclpy passes the message info
             if not self.is_active:
                 return
             log_time = self.get_clock().now().nanoseconds
+            # publish time = the publisher's source timestamp (as rosbag2 stores it), when the middleware gives one
+            try:
+                publish_time = int(info["source_timestamp"])
+            except (KeyError, TypeError, ValueError):
+                publish_time = 0
             with self._lock:
                 if self._writer is None:
                     return
                 try:
-                    self._writer.write(topic, data, log_time)
+                    self._writer.write(topic, data, log_time, publish_time if publish_time > 0 else None)
                 except (BagError, OSError) as exc:
                     self.report_error("write_failed", f"{topic}: {exc}", level=ERROR)
                     return
