@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
 from lifecycle_msgs.msg import Transition
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -220,6 +221,15 @@ def test_recorder_subprocess_closes_the_file_on_signal(ros, tmp_path, stop_signa
     proc = subprocess.Popen(command, env=local_dds_environment(), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     publisher = ros.client.create_publisher(String, "/chatter", 100)
+    counts = {}
+
+    def on_diagnostics(array):
+        for status in array.status:
+            values = {kv.key: kv.value for kv in status.values}
+            if "messages./chatter" in values:
+                counts.update(values)
+
+    ros.client.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
     sent = []
     try:
         ros.wait_for(lambda: publisher.get_subscription_count() > 0, timeout=20, what="the recorder to subscribe")
@@ -228,7 +238,8 @@ def test_recorder_subprocess_closes_the_file_on_signal(ros, tmp_path, stop_signa
             publisher.publish(String(data=f"chat {i}"))
             sent.append(f"chat {i}")
             time.sleep(0.005)
-        time.sleep(0.3)
+        # signalled once its /diagnostics (1 Hz) say all 30 arrived: an event, not a guess at delivery time
+        ros.wait_for(lambda: counts.get("messages./chatter") == "30", timeout=20, what="the recorder to get all 30")
         proc.send_signal(stop_signal)
         out, _ = proc.communicate(timeout=15)
     finally:
