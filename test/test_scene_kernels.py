@@ -275,3 +275,16 @@ def test_the_compiled_noise_window_statistics_are_the_numpy_ones(monkeypatch):
     for a, b in zip(states["compiled"], states["numpy"]):
         np.testing.assert_allclose(a, b, rtol=1e-6)
     assert 0.3 < states["numpy"][3] < 0.95
+
+
+def test_binned_median_by_selection_is_each_bins_np_median():
+    # bins of one, two, three and four values (odd and even middles), ties, an empty bin; float32 and float64
+    rng = np.random.default_rng(5)
+    for dtype in (np.float32, np.float64):
+        index = np.array([0, 1, 1, 2, 2, 2, 3, 3, 3, 3, 5, 5] + list(rng.integers(6, 9, 301)), np.int64)
+        values = rng.integers(0, 7, index.size).astype(dtype)    # many ties
+        got = kernels.binned_median(index, values, 10)
+        for b in range(10):
+            at = values[index == b]
+            want = np.median(at).astype(dtype) if at.size else np.nan
+            assert np.array_equal(got[b], want, equal_nan=True), (dtype, b, got[b], want)

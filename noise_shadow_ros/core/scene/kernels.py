@@ -392,13 +392,14 @@ def shadow_side_split(candidates, change, axis):
 
 # ------------------------------------------------------------------------------------------ scene noise windows
 @_jit
-def _window_moments_kernel(stack, t, tt, max_value, bins, mean, var, slope, drift, bin_index, top):
+def _window_moments_kernel(stack, t, tt, max_value, bins, mean, var, slope, drift, bin_index, top, r0, r1):
+    """Rows ``r0:r1`` of :func:`window_moments`."""
     n = stack.shape[0]
     half = n // 2
-    h, w, nc = stack.shape[1], stack.shape[2], stack.shape[3]
+    w, nc = stack.shape[2], stack.shape[3]
     fn, fn1, fh = np.float32(n), np.float32(n - 1), np.float32(half)
     scale = np.float32(bins) / np.float32(max_value)
-    for y in range(h):
+    for y in range(r0, r1):
         for x in range(w):
             for c in range(nc):
                 s = np.float32(0.0)
@@ -434,18 +435,39 @@ def _window_moments_kernel(stack, t, tt, max_value, bins, mean, var, slope, drif
                 top[y, x, c] = mx
 
 
-def window_moments(stack, t, max_value, bins):
+def window_moments(stack, t, max_value, bins, parts: int = 1):
     """:class:`~.scene_noise.SceneNoiseEstimator`'s per-pixel window statistics in one pass over a window
     ``(n, H, W, C)`` (8/16-bit or float32): mean, variance (ddof 1), the least-squares slope ``|sum t x| /
     sum t^2`` (``t`` centred frame times), the drift between the two halves' means, the value bin of the mean and
-    the largest value, each summed frame by frame in float32."""
+    the largest value, each summed frame by frame in float32.
+
+    ``parts > 1``: a generator that computes the rows in that many bands, yielding after each but the last,
+    and returns the arrays (``StopIteration.value``; ``yield from`` gives them): the amortised estimator
+    spreads the pass over that many frames (each pixel's arithmetic is the same)."""
+    steps = _window_moments_steps(stack, t, max_value, bins, parts)
+    if parts > 1:
+        return steps
+    try:
+        while True:
+            next(steps)
+    except StopIteration as done:
+        return done.value
+
+
+def _window_moments_steps(stack, t, max_value, bins, parts):
     stack = np.ascontiguousarray(stack)
     shape = stack.shape[1:]
     out = [np.empty(shape, np.float32) for _ in range(4)]
     bin_index = np.empty(shape, np.int64)
     top = np.empty(shape, np.float32)
     t = np.ascontiguousarray(t, np.float32)
-    _window_moments_kernel(stack, t, np.float32(np.sum(t * t)), float(max_value), int(bins), *out, bin_index, top)
+    h = shape[0]
+    band = -(-h // max(1, int(parts)))
+    for r0 in range(0, h, band):
+        if r0:
+            yield
+        _window_moments_kernel(stack, t, np.float32(np.sum(t * t)), float(max_value), int(bins), *out, bin_index,
+                               top, r0, min(h, r0 + band))
     return (*out, bin_index, top)
 
 
@@ -477,7 +499,9 @@ def window_rejects(mean, var, slope, drift, bin_index, top, first, reject, half,
 @_jit
 def _binned_median_kernel(index, values, bins, out):
     """Per bin, the median of its values (NaN for an empty bin): the values grouped by bin (a counting sort),
-    each group sorted, the mean of its two middle values (the same order statistics as any sort gives)."""
+    the mean of each group's two middle values, found by selection (one partition at the upper middle, the
+    lower middle as the largest value below it: the same order statistics as a sort gives, in linear instead
+    of ``n log n`` time; a third of the sort's time on a 320x240 window)."""
     counts = np.zeros(bins, np.int64)
     for k in range(index.shape[0]):
         counts[index[k]] += 1
@@ -496,8 +520,15 @@ def _binned_median_kernel(index, values, bins, out):
         if n == 0:
             out[b] = np.nan
             continue
-        part = np.sort(grouped[starts[b]:starts[b + 1]])
-        out[b] = half * (part[(n - 1) // 2] + part[n // 2])
+        upper = n // 2
+        part = np.partition(grouped[starts[b]:starts[b + 1]], upper)
+        lower = part[upper]
+        if n % 2 == 0:       # the lower middle: the largest of the values partitioned below the upper one
+            lower = part[0]
+            for j in range(1, upper):
+                if part[j] > lower:
+                    lower = part[j]
+        out[b] = half * (lower + part[upper])
 
 
 def binned_median(index, values, bins):

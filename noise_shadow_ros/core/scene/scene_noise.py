@@ -370,9 +370,9 @@ class SceneNoiseEstimator:
         t = np.arange(n, dtype=np.float32) - (n - 1) / 2.0
         if compiled is not None:
             # the per-pixel statistics in one compiled pass over the window (the same quantities, summed frame
-            # by frame)
-            mean, var, slope, drift, bin_index, top = compiled.window_moments(stack, t, self.max_value, self.bins)
-            yield
+            # by frame), in two bands of rows, one step each (the costliest step; halved, no frame carries it whole)
+            mean, var, slope, drift, bin_index, top = yield from compiled.window_moments(stack, t, self.max_value,
+                                                                                         self.bins, parts=2)
         else:
             mean = stack.mean(axis=0)                       # (H, W, C)
             var = stack.var(axis=0, ddof=1)
