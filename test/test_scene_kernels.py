@@ -288,3 +288,30 @@ def test_binned_median_by_selection_is_each_bins_np_median():
             at = values[index == b]
             want = np.median(at).astype(dtype) if at.size else np.nan
             assert np.array_equal(got[b], want, equal_nan=True), (dtype, b, got[b], want)
+
+
+def test_gain_and_drift_grid_rows_are_the_numpy_grid_ratios():
+    from noise_shadow_ros.core.scene.background import channel_rows
+
+    rng = np.random.default_rng(11)
+    h, w, step = 37, 51, 3
+    reference = rng.uniform(0.0, 255.0, (h, w, 3)).astype(np.float32)      # some below 2, some above 0.95 * 255
+    reference[::7, ::5] = 0.0                                                # the drift's 1e-3 floor
+    codes = rng.integers(0, 256, (h, w, 3)).astype(np.uint8)
+    lut = (np.arange(256, dtype=np.float32) ** 1.1).astype(np.float32)
+    roi = rng.random((h, w)) < 0.7
+    labels = np.where(rng.random((h, w)) < 0.6, 0, 255).astype(np.uint8)
+    ref = reference[::step, ::step]
+    ok = ((ref > 2.0) & (ref < 0.95 * 255.0)).all(axis=2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for grid_roi in (None, roi):
+            want_ok = ok if grid_roi is None else ok & grid_roi[::step, ::step]
+            want = channel_rows(lut.take(codes[::step, ::step]) / ref, want_ok)
+            got = kernels.gain_rows(reference, step, 255.0, encoded=codes, lut=lut, roi=grid_roi)
+            np.testing.assert_array_equal(got, want)
+            image = lut.take(codes)
+            np.testing.assert_array_equal(kernels.gain_rows(reference, step, 255.0, image=image, roi=grid_roi),
+                                          channel_rows(image[::step, ::step] / ref, want_ok))
+        assert 0 < want.shape[1] < ok.size
+        want = channel_rows(image[::step, ::step] / np.maximum(ref, 1e-3), labels[::step, ::step] == 0)
+        np.testing.assert_array_equal(kernels.drift_rows(image, reference, labels, step), want)

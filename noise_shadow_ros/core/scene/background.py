@@ -189,20 +189,30 @@ class SelfUpdatingBackground:
         self.updates += 1
         return self.background
 
-    def _drift_factor(self, frame: np.ndarray, unchanged: np.ndarray) -> np.ndarray | None:
+    def _drift_factor(self, frame: np.ndarray, unchanged: np.ndarray | None,
+                      labels: np.ndarray | None = None) -> np.ndarray | None:
         """The scene's global drift (light, exposure) seen at unchanged pixels, applied to the pixels that keep
         their value (shadow, change) so that they do not fall behind a slow ramp: the per-channel median ratio
         ``frame / background`` over the unchanged pixels of a fixed sub-grid (:func:`sample_step`, at most
         about :data:`DRIFT_SAMPLES` pixels: a global median needs no more), as the factor
         ``1 + rate (drift - 1)`` (float32 (3,)); None when fewer than 50 grid pixels are unchanged or the
-        median is not finite."""
-        step = sample_step(unchanged.shape)
-        grid = unchanged[::step, ::step]
-        if np.count_nonzero(grid) < 50:
-            return None
+        median is not finite. ``labels`` (uint8, instead of ``unchanged``): the same by the compiled
+        :func:`~.kernels.drift_rows`."""
+        step = sample_step(frame.shape)
+        if labels is not None:     # the compiled path: the unchanged grid pixels' ratios in one pass
+            from . import kernels
+
+            ratio = kernels.drift_rows(frame, self.background, labels, step)
+            if ratio.shape[1] < 50:
+                return None
+        else:
+            grid = unchanged[::step, ::step]
+            if np.count_nonzero(grid) < 50:
+                return None
         with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = frame[::step, ::step] / np.maximum(self.background[::step, ::step], 1e-3)
-            ratio = channel_rows(ratio, grid)  # the unchanged pixels' ratios
+            if labels is None:
+                ratio = frame[::step, ::step] / np.maximum(self.background[::step, ::step], 1e-3)
+                ratio = channel_rows(ratio, grid)  # the unchanged pixels' ratios
             if ratio.shape[1] >= 600 and not np.isnan(ratio).any():
                 drift = median_rows(ratio)                # what nanmedian computes when nothing is NaN
             else:
@@ -220,7 +230,7 @@ class SelfUpdatingBackground:
             return False
         frame = np.ascontiguousarray(frame, np.float32)
         labels = np.ascontiguousarray(labels, np.uint8)
-        factor = self._drift_factor(frame, labels == LABEL_UNCHANGED) if self.follow_global else None
+        factor = self._drift_factor(frame, None, labels) if self.follow_global else None
         if variance is not None:
             pixel_variance, camera, rate = variance
             if pixel_variance.dtype != np.float32 or not pixel_variance.flags.c_contiguous:

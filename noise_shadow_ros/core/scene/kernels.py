@@ -20,6 +20,10 @@ once.
 * :func:`background_update` -- :meth:`~.background.SelfUpdatingBackground.update`'s blend: the drift applied to
   the kept pixels and the running average in one pass, with the per-pixel variance of the background (leaves
   in wind) updated in it;
+* :func:`gain_rows`, :func:`drift_rows` -- the ratios frame / reference on the fixed sub-grid that the global
+  gain (:meth:`~.pipeline.VideoPipeline.estimate_gain`) and the background's drift
+  (:meth:`~.background.SelfUpdatingBackground._drift_factor`) take their medians of, gathered in one pass
+  (no strided grid copies, masks and temporaries);
 * :func:`size_filter` -- :func:`~.pipeline.size_filter` (thesis 5.7 and the enclosed-hole fill): components
   from the rows' runs by union-find, areas and border contact per component, no label image;
 * :func:`offset_sums` -- :func:`~.geometry.shadow_offsets`' per-region counts and row/column sums (the
@@ -61,7 +65,7 @@ def _inline(function):
 
 __all__ = ["AVAILABLE", "resolve_backend", "base_variance", "change_statistic", "background_update",
            "shadow_side_split", "size_filter", "offset_sums", "bilinear_lookup", "window_moments", "window_rejects",
-           "binned_median", "warm_up"]
+           "binned_median", "gain_rows", "drift_rows", "warm_up"]
 
 LABEL_UNCHANGED, LABEL_SHADOW, LABEL_UNKNOWN, LABEL_CHANGE = 0, 50, 170, 255
 
@@ -222,6 +226,77 @@ def background_update(frame, background, labels, factor, rate, change_rate, pixe
     _blend_kernel(frame, background, labels, empty[0, 0] if factor is None else factor, factor is not None,
                   np.float32(rate), np.float32(change_rate), camera_variance if has_variance else empty,
                   pixel_variance if has_variance else empty, has_variance, np.float32(variance_rate))
+
+
+# ------------------------------------------------------------------------------------------ gain and drift grids
+@_jit
+def _gain_rows_kernel(encoded, lut, use_lut, image, reference, step, low, high, roi, has_roi, out):
+    """The well-exposed pixels of the sub-grid ``[::step, ::step]`` (every channel of the reference above
+    ``low`` and below ``high``, inside ``roi``), their ratios frame / reference per channel written as rows
+    ``out[c, k]`` in the grid's row-major order; returns their count."""
+    h, w = reference.shape[0], reference.shape[1]
+    k = 0
+    for y in range(0, h, step):
+        for x in range(0, w, step):
+            r0, r1, r2 = reference[y, x, 0], reference[y, x, 1], reference[y, x, 2]
+            if not (r0 > low and r0 < high and r1 > low and r1 < high and r2 > low and r2 < high):
+                continue
+            if has_roi and not roi[y, x]:
+                continue
+            for c in range(3):
+                i = lut[encoded[y, x, c]] if use_lut else image[y, x, c]
+                out[c, k] = i / reference[y, x, c]
+            k += 1
+    return k
+
+
+def gain_rows(reference, step, max_value, encoded=None, lut=None, image=None, roi=None):
+    """:meth:`~.pipeline.VideoPipeline.estimate_gain`'s ratios ``I / B`` (3, K) float32 of the well-exposed
+    pixels of the grid ``[::step, ::step]`` (``reference > 2`` and ``< 0.95 max_value`` in every channel, inside
+    ``roi`` if given), in one pass without grid copies: the same values and order as ``channel_rows(linear_grid
+    / reference_grid, ok)``. The frame: ``lut[encoded]`` (uint8 codes, a 1-D table) or ``image`` float32."""
+    reference = np.ascontiguousarray(reference, np.float32)
+    h, w = reference.shape[:2]
+    out = np.empty((3, len(range(0, h, step)) * len(range(0, w, step))), np.float32)
+    use_lut = encoded is not None
+    empty = np.zeros((1, 1, 3), np.float32)
+    count = _gain_rows_kernel(np.ascontiguousarray(encoded) if use_lut else np.zeros((1, 1, 3), np.uint8),
+                              np.ascontiguousarray(lut, np.float32) if use_lut else np.zeros(256, np.float32),
+                              use_lut, empty if use_lut else np.ascontiguousarray(image, np.float32), reference,
+                              int(step), np.float32(2.0), np.float32(0.95 * max_value),
+                              np.zeros((1, 1), np.bool_) if roi is None else np.ascontiguousarray(roi, np.bool_),
+                              roi is not None, out)
+    return out[:, :count]
+
+
+@_jit
+def _drift_rows_kernel(frame, background, labels, step, floor, out):
+    """The unchanged pixels of the sub-grid ``[::step, ::step]``: their ratios ``frame / max(background,
+    floor)`` as rows ``out[c, k]`` in the grid's row-major order; returns their count."""
+    h, w = labels.shape
+    k = 0
+    for y in range(0, h, step):
+        for x in range(0, w, step):
+            if labels[y, x] != 0:
+                continue
+            for c in range(3):
+                b = background[y, x, c]
+                if b < floor:      # np.maximum(b, floor) (a NaN stays NaN, as there)
+                    b = floor
+                out[c, k] = frame[y, x, c] / b
+            k += 1
+    return k
+
+
+def drift_rows(frame, background, labels, step):
+    """:meth:`~.background.SelfUpdatingBackground._drift_factor`'s ratios (3, K) float32 of the unchanged pixels
+    of the grid ``[::step, ::step]`` (labels 0), in one pass: the same values and order as ``channel_rows(
+    frame_grid / np.maximum(background_grid, 1e-3), unchanged_grid)``."""
+    h, w = labels.shape
+    out = np.empty((3, len(range(0, h, step)) * len(range(0, w, step))), np.float32)
+    count = _drift_rows_kernel(np.ascontiguousarray(frame, np.float32), np.ascontiguousarray(background, np.float32),
+                               np.ascontiguousarray(labels, np.uint8), int(step), np.float32(1e-3), out)
+    return out[:, :count]
 
 
 # ------------------------------------------------------------------------------------------ size filter
@@ -612,6 +687,9 @@ def warm_up() -> float | None:
         background_update(image, image.copy(), labels, np.ones(3, np.float32), 0.1, 0.0, image.copy(), image.copy(),
                           0.1)
         background_update(image, image.copy(), labels, None, 0.1, 0.0)
+        gain_rows(image, 1, 255.0, encoded=codes, lut=np.ones(256, np.float32))
+        gain_rows(image, 2, 255.0, image=image, roi=labels == 0)
+        drift_rows(image, image, labels, 1)
         shadow_side_split(labels == 0, labels != 0, (1, 0))
         size_filter(labels == 0, 9, 9, 0.05)
         size_filter(labels != 0, 9, 9, 0.05)

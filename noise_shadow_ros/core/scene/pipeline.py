@@ -837,7 +837,13 @@ class VideoPipeline:
         gain = None
         if self.gain_compensation:
             step = self._gain_step(reference.shape)
-            gain = self.estimate_gain(lut.take(encoded[::step, ::step]), reference, roi)
+            if self.backend == "numba":     # the grid's ratios in one compiled pass (the same values)
+                from . import kernels
+
+                gain = self._gain_of(kernels.gain_rows(reference, step, self.max_value, encoded=encoded, lut=lut,
+                                                       roi=roi))
+            else:
+                gain = self.estimate_gain(lut.take(encoded[::step, ::step]), reference, roi)
         if gain is None:
             return np.repeat(lut[None, :], 3, axis=0)
         return (lut[None, :] / gain.astype(np.float32)[:, None]).astype(np.float32)
@@ -864,6 +870,12 @@ class VideoPipeline:
             return None
         with np.errstate(divide="ignore", invalid="ignore"):   # outside ``ok``: not used
             ratio = channel_rows(linear_grid / ref, ok)  # the well-exposed pixels' ratios
+        return self._gain_of(ratio)
+
+    def _gain_of(self, ratio: np.ndarray) -> np.ndarray | None:
+        """:meth:`estimate_gain` from the well-exposed grid pixels' ratios ``I / B`` (3, K)."""
+        if ratio.shape[1] < 100:
+            return None
         gain = lit_gain(ratio) if self.gain_estimate == "lit_mode" else median_rows(ratio)
         if not np.all(np.isfinite(gain)) or np.any(gain <= 0):
             return None
@@ -876,7 +888,12 @@ class VideoPipeline:
     def compensate_gain(self, linear: np.ndarray, reference: np.ndarray, roi: np.ndarray | None = None) -> np.ndarray:
         """``linear`` with the global per-channel gain (:meth:`estimate_gain`) divided out (float32)."""
         step = self._gain_step(reference.shape)
-        gain = self.estimate_gain(linear[::step, ::step], reference, roi)
+        if self.backend == "numba" and linear.dtype == np.float32 and linear.ndim == 3 and linear.shape[2] == 3:
+            from . import kernels
+
+            gain = self._gain_of(kernels.gain_rows(reference, step, self.max_value, image=linear, roi=roi))
+        else:
+            gain = self.estimate_gain(linear[::step, ::step], reference, roi)
         if gain is None:
             return linear
         return (linear / gain.astype(np.float32)).astype(np.float32)
