@@ -315,3 +315,23 @@ def test_gain_and_drift_grid_rows_are_the_numpy_grid_ratios():
         assert 0 < want.shape[1] < ok.size
         want = channel_rows(image[::step, ::step] / np.maximum(ref, 1e-3), labels[::step, ::step] == 0)
         np.testing.assert_array_equal(kernels.drift_rows(image, reference, labels, step), want)
+
+
+def test_tabulated_sigma_is_the_tables_sigma_temporal_per_channel():
+    from noise_shadow_ros.core.scene.pipeline import _noise_sigma
+    from noise_shadow_ros.core.scene.transfer import TabulatedNoise
+
+    class Curve:        # sigma^2 = a + b v per channel, a different curve for each
+        channels = ("R", "G", "B")
+        max_value = 255.0
+
+        def sigma_temporal(self, c, v):
+            return np.sqrt(0.5 + (0.1 + 0.05 * c) * np.maximum(np.asarray(v, float), 0.0))
+
+    noise = TabulatedNoise(Curve(), 255.0, samples=64)
+    rng = np.random.default_rng(2)
+    image = rng.uniform(-20.0, 280.0, (9, 13, 3)).astype(np.float32)     # below 0 and above full scale: clipped
+    want = np.stack([noise.sigma_temporal(c, image[..., c]) for c in range(3)], axis=-1)
+    got = _noise_sigma(noise, image, backend="numba")
+    np.testing.assert_array_equal(got, want)
+    assert got.dtype == np.float32 and len(np.unique(got)) > 20

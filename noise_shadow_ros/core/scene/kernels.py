@@ -20,6 +20,8 @@ once.
 * :func:`background_update` -- :meth:`~.background.SelfUpdatingBackground.update`'s blend: the drift applied to
   the kept pixels and the running average in one pass, with the per-pixel variance of the background (leaves
   in wind) updated in it;
+* :func:`tabulated_sigma` -- the noise sigma of the tested pixels and of the evidence step's box from the
+  noise table, in one pass;
 * :func:`gain_rows`, :func:`drift_rows` -- the ratios frame / reference on the fixed sub-grid that the global
   gain (:meth:`~.pipeline.VideoPipeline.estimate_gain`) and the background's drift
   (:meth:`~.background.SelfUpdatingBackground._drift_factor`) take their medians of, gathered in one pass
@@ -65,7 +67,7 @@ def _inline(function):
 
 __all__ = ["AVAILABLE", "resolve_backend", "base_variance", "change_statistic", "background_update",
            "shadow_side_split", "size_filter", "offset_sums", "bilinear_lookup", "window_moments", "window_rejects",
-           "binned_median", "gain_rows", "drift_rows", "warm_up"]
+           "binned_median", "gain_rows", "drift_rows", "tabulated_sigma", "warm_up"]
 
 LABEL_UNCHANGED, LABEL_SHADOW, LABEL_UNKNOWN, LABEL_CHANGE = 0, 50, 170, 255
 
@@ -226,6 +228,33 @@ def background_update(frame, background, labels, factor, rate, change_rate, pixe
     _blend_kernel(frame, background, labels, empty[0, 0] if factor is None else factor, factor is not None,
                   np.float32(rate), np.float32(change_rate), camera_variance if has_variance else empty,
                   pixel_variance if has_variance else empty, has_variance, np.float32(variance_rate))
+
+
+@_jit
+def _tabulated_sigma_kernel(values, table, scale, out):
+    """``out[k, c]``: the table's sigma at ``values[k, c]`` (:meth:`~.transfer.TabulatedNoise.sigma_temporal`'s
+    index, written out as in :func:`_base_variance_kernel`)."""
+    zero = np.float32(0.0)
+    half = np.float32(0.5)
+    top = np.float32(table.shape[1] - 1)
+    for k in range(values.shape[0]):
+        for c in range(3):
+            i = values[k, c] * scale
+            i += half
+            if i < zero:
+                i = zero
+            if i > top:
+                i = top
+            out[k, c] = table[c, int(i)]
+
+
+def tabulated_sigma(image, noise):
+    """The temporal noise sigma (..., 3) float32 of every pixel and channel of ``image`` (..., 3) float32 from a
+    :class:`~.transfer.TabulatedNoise` in one pass (the pipeline's ``_noise_sigma``: the same values)."""
+    rows = np.ascontiguousarray(image, np.float32).reshape(-1, 3)
+    out = np.empty(rows.shape, np.float32)
+    _tabulated_sigma_kernel(rows, noise.table, np.float32(noise._scale), out)
+    return out.reshape(image.shape)
 
 
 # ------------------------------------------------------------------------------------------ gain and drift grids
@@ -690,6 +719,7 @@ def warm_up() -> float | None:
         gain_rows(image, 1, 255.0, encoded=codes, lut=np.ones(256, np.float32))
         gain_rows(image, 2, 255.0, image=image, roi=labels == 0)
         drift_rows(image, image, labels, 1)
+        tabulated_sigma(image, noise)
         shadow_side_split(labels == 0, labels != 0, (1, 0))
         size_filter(labels == 0, 9, 9, 0.05)
         size_filter(labels != 0, 9, 9, 0.05)

@@ -59,16 +59,23 @@ LABEL_UNCHANGED, LABEL_SHADOW, LABEL_UNKNOWN, LABEL_CHANGE = 0, 50, 170, 255
 NOISE_PIXELS = 80000
 
 
-def _noise_sigma(noise, image: np.ndarray) -> np.ndarray:
-    """The temporal noise sigma of every pixel and channel (H, W, 3) float32."""
+def _noise_sigma(noise, image: np.ndarray, backend: str = "numpy") -> np.ndarray:
+    """The temporal noise sigma of every pixel and channel (H, W, 3) float32 (``backend="numba"``, a
+    :class:`~.transfer.TabulatedNoise`: :func:`~.kernels.tabulated_sigma`, the same values in one pass)."""
+    if backend == "numba" and isinstance(noise, TabulatedNoise) and image.dtype == np.float32 and image.shape[-1] == 3:
+        from .kernels import tabulated_sigma
+
+        return tabulated_sigma(image, noise)
     out = np.empty(image.shape, np.float32)
     for c in range(image.shape[2]):
         out[..., c] = np.asarray(noise.sigma_temporal(c, image[..., c]), dtype=np.float32)
     return out
 
 
-def _noise_sigma_rows(noise, rows: np.ndarray) -> np.ndarray:
+def _noise_sigma_rows(noise, rows: np.ndarray, backend: str = "numpy") -> np.ndarray:
     """:func:`_noise_sigma` of pixels given as rows (K, 3) float32: the same values."""
+    if backend == "numba":
+        return _noise_sigma(noise, rows, backend)
     out = np.empty(rows.shape, np.float32)
     for c in range(3):
         out[:, c] = np.asarray(noise.sigma_temporal(c, rows[:, c]), dtype=np.float32)
@@ -110,7 +117,8 @@ def bounding_box(mask: np.ndarray, margin: int = 0) -> tuple[slice, slice] | Non
             slice(max(0, int(cols[0]) - margin), min(w, int(cols[-1]) + 1 + margin)))
 
 
-def _attached_in_box(change, shadow, image, reference, image_sigma, noise, details, mode, radius, share):
+def _attached_in_box(change, shadow, image, reference, image_sigma, noise, details, mode, radius, share,
+                     backend="numpy"):
     """:func:`~.attached.attached_shadow_step` on the box around the swept pixels (shadow-like pixels made
     change), widened by the evidence window's half-width plus one: every swept pixel's window lies inside it
     (or meets the image border where the full frame's does), so the decisions are the full frame's, at the
@@ -119,7 +127,7 @@ def _attached_in_box(change, shadow, image, reference, image_sigma, noise, detai
     if box is None:   # nothing swept: the step changes nothing (and learns nothing)
         return change
     sub_details = {} if details is not None else None
-    sigma = _noise_sigma(noise, image[box]) if image_sigma is None else image_sigma[box]
+    sigma = _noise_sigma(noise, image[box], backend) if image_sigma is None else image_sigma[box]
     sub = attached_shadow_step(change[box], shadow[box], image[box], reference[box], sigma**2,
                                details=sub_details, mode=mode, radius=radius, share=share)
     change = change.copy()
@@ -300,8 +308,9 @@ def classify_scene(
         b32, i32 = reference.reshape(-1, 3)[idx], image.reshape(-1, 3)[idx]
         # the noise at the tested pixels only (looked up there, or read from the caller's: the same float32
         # values), squared there
-        sb = _noise_sigma_rows(noise, b32) if reference_sigma is None else reference_sigma.reshape(-1, 3)[idx]
-        si = _noise_sigma_rows(noise, i32) if image_sigma is None else image_sigma.reshape(-1, 3)[idx]
+        sb = (_noise_sigma_rows(noise, b32, backend) if reference_sigma is None
+              else reference_sigma.reshape(-1, 3)[idx])
+        si = _noise_sigma_rows(noise, i32, backend) if image_sigma is None else image_sigma.reshape(-1, 3)[idx]
         b, i = b32.astype(np.float64), i32.astype(np.float64)
         vi = (si**2).astype(np.float64)
         vb = (sb**2).astype(np.float64) / float(reference_frames)
@@ -347,7 +356,7 @@ def classify_scene(
             if attached:
                 change = _attached_in_box(change, shadow, image, reference, image_sigma, noise, details,
                                           attached if isinstance(attached, str) else "object", attached_radius,
-                                          attached_share)
+                                          attached_share, backend)
         shadow &= ~change
     labels[shadow] = LABEL_SHADOW
     labels[change] = LABEL_CHANGE
