@@ -32,9 +32,10 @@ once.
   learned shadow direction), from the same row-run components, in OpenCV's label order;
 * :func:`shadow_side_split` -- :func:`~.geometry.shadow_side_split`: the two column walks of the rotated masks,
   all columns together row by row, on the box around candidates and change;
-* :func:`window_moments`, :func:`window_rejects`, :func:`binned_median` -- the scene noise windows' per-pixel
-  statistics and static test (:class:`~.scene_noise.SceneNoiseEstimator`) in one pass each, and the per-bin
-  medians of the first estimate by a counting sort;
+* :func:`window_moments`, :func:`window_rejects`, :func:`window_sums`, :func:`binned_median` -- the scene noise
+  windows' per-pixel statistics, static test and per-bin sums of the static pixels
+  (:class:`~.scene_noise.SceneNoiseEstimator`) in one pass each, and the per-bin medians of the first estimate
+  by a counting sort and selection;
 * :func:`bilinear_lookup` -- :meth:`~.scene_shadow.SceneShadowModel._lookup` (the learned shadow ratios at the
   tested pixels' colours) in one pass over the rows (float64; numba's ``log`` is numpy's there).
 
@@ -67,7 +68,7 @@ def _inline(function):
 
 __all__ = ["AVAILABLE", "resolve_backend", "base_variance", "change_statistic", "background_update",
            "shadow_side_split", "size_filter", "offset_sums", "bilinear_lookup", "window_moments", "window_rejects",
-           "binned_median", "gain_rows", "drift_rows", "tabulated_sigma", "warm_up"]
+           "binned_median", "gain_rows", "drift_rows", "tabulated_sigma", "window_sums", "warm_up"]
 
 LABEL_UNCHANGED, LABEL_SHADOW, LABEL_UNKNOWN, LABEL_CHANGE = 0, 50, 170, 255
 
@@ -601,6 +602,32 @@ def window_rejects(mean, var, slope, drift, bin_index, top, first, reject, half,
 
 
 @_jit
+def _window_sums_kernel(bin_index, var, mean, static, w, s, m):
+    h, wd, nc = bin_index.shape
+    for y in range(h):
+        for x in range(wd):
+            if not static[y, x]:
+                continue
+            for c in range(nc):
+                b = bin_index[y, x, c]
+                w[c, b] += 1.0
+                s[c, b] += np.float64(var[y, x, c])
+                m[c, b] += np.float64(mean[y, x, c])
+
+
+def window_sums(bin_index, var, mean, static, bins):
+    """Per channel and value bin (C, bins) float64: the number of ``static`` pixels, and the sums of their
+    variances and means (:class:`~.scene_noise.SceneNoiseEstimator`'s per-window accumulation), in one pass
+    over the pixels in row-major order: the same values as ``np.bincount`` of the static pixels (which sums in
+    float64 in that order)."""
+    nc = bin_index.shape[2]
+    w, s, m = (np.zeros((nc, int(bins)), np.float64) for _ in range(3))
+    _window_sums_kernel(np.ascontiguousarray(bin_index, np.int64), np.ascontiguousarray(var, np.float32),
+                        np.ascontiguousarray(mean, np.float32), np.ascontiguousarray(static, np.bool_), w, s, m)
+    return w, s, m
+
+
+@_jit
 def _binned_median_kernel(index, values, bins, out):
     """Per bin, the median of its values (NaN for an empty bin): the values grouped by bin (a counting sort),
     the mean of each group's two middle values, found by selection (one partition at the upper middle, the
@@ -728,6 +755,7 @@ def warm_up() -> float | None:
         for dtype in (np.uint8, np.uint16, np.float32):
             moments = window_moments(np.ones((4, 2, 2, 3), dtype), np.arange(4, dtype=np.float32) - 1.5, 255.0, 8)
             window_rejects(*moments, np.ones((3, 8)), 2.0, 2, 5.0, 255.0)
+            window_sums(moments[4], moments[1], moments[0], np.ones((2, 2), bool), 8)
         binned_median(np.zeros(3, np.int64), np.ones(3, np.float32), 2)
         _WARM["done"] = True
         _WARM["seconds"] = time.perf_counter() - t0

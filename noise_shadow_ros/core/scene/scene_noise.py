@@ -409,11 +409,19 @@ class SceneNoiseEstimator:
         self._w *= keep
         self._s *= keep
         self._m *= keep
-        for c in range(nc):
-            idx = bin_index[..., c][static]
-            self._w[c] += np.bincount(idx, minlength=self.bins)
-            self._s[c] += np.bincount(idx, weights=var[..., c][static], minlength=self.bins)
-            self._m[c] += np.bincount(idx, weights=mean[..., c][static], minlength=self.bins)
+        if compiled is not None:
+            # the static pixels' counts and sums per channel and bin in one pass (np.bincount's float64 sums in
+            # the same pixel order: the same values)
+            w, sv, sm = compiled.window_sums(bin_index, var, mean, static, self.bins)
+            self._w += w
+            self._s += sv
+            self._m += sm
+        else:
+            for c in range(nc):
+                idx = bin_index[..., c][static]
+                self._w[c] += np.bincount(idx, minlength=self.bins)
+                self._s[c] += np.bincount(idx, weights=var[..., c][static], minlength=self.bins)
+                self._m[c] += np.bincount(idx, weights=mean[..., c][static], minlength=self.bins)
         self.windows += 1
 
     # -- the model ---------------------------------------------------------------------------------------------
