@@ -21,6 +21,11 @@ variance, the change test's noise from the reference and the camera noise varian
 48 B/px, plus the noise estimator's buffered window and the window being processed, of frames subsampled to at
 most 80k pixels) and the fixed-size models (JSON ``state_bytes_max.fixed``).
 
+``--stages``: also time the stages of ours' frames (the comparison noise's band, the gain, the change pass,
+the classification, the shadow model's learning, the shadow direction, the background update, the noise window
+step, a refresh applying) by wrapping them with timers, and print their medians and the split of the five
+slowest frames (where p99 and max come from); the wrappers cost a few microseconds a frame.
+
 Single thread: ``cv2.setNumThreads(1)``, one numba thread, one BLAS / OpenMP thread (set before numpy loads).
 Settings: the pipeline's defaults (the product's configuration; nothing is chosen here) and MOG2's
 (``createBackgroundSubtractorMOG2(detectShadows=True)``). ``--check``: also run the numpy reference backend,
@@ -106,7 +111,61 @@ def state_bytes(pipe: VideoPipeline) -> dict:
     return {"background_and_variance": per_pixel, "noise_windows": window, "fixed": fixed}
 
 
-def run_size(sequence, size, rounds: int, frames: int, backend: str, check: bool) -> dict:
+class StageTimers:
+    """Per-frame time (ms) of ``VideoPipeline``'s stages, by wrapping its methods and its module's
+    ``classify_scene`` (restored by :meth:`close`)."""
+
+    STAGES = (("pipe", "_comparison_base", "base"), ("pipe", "_gain_table", "gain"),
+              ("kernels", "change_statistic", "change"), ("pipeline", "classify_scene", "classify"),
+              ("shadow", "update", "shadow_learning"), ("direction", "update", "direction"),
+              ("background", "update", "background"), ("noise", "update", "noise_window"),
+              ("pipe", "_finish_refresh", "refresh_apply"))
+
+    def __init__(self, pipe: VideoPipeline):
+        from noise_shadow_ros.core.scene import kernels, pipeline
+
+        owners = {"pipe": pipe, "kernels": kernels, "pipeline": pipeline, "shadow": pipe.shadow,
+                  "direction": pipe.shadow_direction, "background": pipe.background,
+                  "noise": pipe.noise_estimator}
+        self.frame: dict = {}
+        self.frames: list = []
+        self._restore = []
+        for owner, name, tag in self.STAGES:
+            obj = owners[owner]
+            original = getattr(obj, name)
+            self._restore.append((obj, name, original, name in vars(obj)))
+            setattr(obj, name, self._timed(original, tag))
+
+    def _timed(self, function, tag):
+        def timed(*args, **kwargs):
+            t = time.perf_counter()
+            try:
+                return function(*args, **kwargs)
+            finally:
+                self.frame[tag] = self.frame.get(tag, 0.0) + 1e3 * (time.perf_counter() - t)
+        return timed
+
+    def end_frame(self, total_ms: float, keep: bool) -> None:
+        if keep:
+            self.frames.append((total_ms, self.frame))
+        self.frame = {}
+
+    def close(self) -> None:
+        for obj, name, original, own in self._restore:
+            if own:               # a module's function or an instance's own attribute
+                setattr(obj, name, original)
+            else:                 # a method: the class's again
+                delattr(obj, name)
+
+    def summary(self) -> dict:
+        tags = [tag for _, _, tag in self.STAGES]
+        medians = {tag: statistics.median(f.get(tag, 0.0) for _, f in self.frames) for tag in tags}
+        slowest = sorted(self.frames, key=lambda f: -f[0])[:5]
+        return {"median_ms": medians,
+                "slowest": [{"total_ms": t, **{k: v for k, v in f.items() if v >= 0.05}} for t, f in slowest]}
+
+
+def run_size(sequence, size, rounds: int, frames: int, backend: str, check: bool, stages: bool = False) -> dict:
     warm_idx = sequence.unlabelled_indices()[-WARM_UP:]
     labelled = sequence.labelled_indices()[:SETTLE + rounds * frames]
     warm, video = _frames(sequence, warm_idx, size), _frames(sequence, labelled, size)
@@ -121,6 +180,7 @@ def run_size(sequence, size, rounds: int, frames: int, backend: str, check: bool
         reference = VideoPipeline(transfer="srgb", backend="numpy", noise_options={"amortise": False})
         reference.calibrate(warm)
     times = {"ours": [], "MOG2": []}
+    timers = StageTimers(ours) if stages else None
     differing = 0
     memory = {"background_and_variance": 0, "noise_windows": 0, "fixed": 0}
     for k, frame in enumerate(video):
@@ -135,6 +195,8 @@ def run_size(sequence, size, rounds: int, frames: int, backend: str, check: bool
             elapsed = time.perf_counter() - t
             if k >= SETTLE:
                 times[name].append(elapsed)
+            if timers is not None and name == "ours":
+                timers.end_frame(1e3 * elapsed, k >= SETTLE)
         memory = {key: max(value, state_bytes(ours)[key]) for key, value in memory.items()}
         if reference is not None:
             t = time.perf_counter()
@@ -164,6 +226,9 @@ def run_size(sequence, size, rounds: int, frames: int, backend: str, check: bool
         "state_bytes_max": memory,
         "state_bytes_per_pixel": (memory["background_and_variance"] + memory["noise_windows"]) / (size[0] * size[1]),
     }
+    if timers is not None:
+        timers.close()
+        result["stages"] = timers.summary()
     if check:
         result["frames_differing_from_numpy"] = differing
         result["checked_frames"] = len(video)
@@ -182,6 +247,8 @@ def main(argv=None) -> int:
     parser.add_argument("--backend", default="auto", choices=("auto", "numba", "numpy"))
     parser.add_argument("--check", action="store_true",
                         help="also run the numpy reference backend and count frames with different labels")
+    parser.add_argument("--stages", action="store_true",
+                        help="also time ours' stages per frame (medians, and the five slowest frames' split)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     try:
@@ -210,7 +277,7 @@ def main(argv=None) -> int:
     print(f"{'size':>10} {'ours fps':>9} {'MOG2 fps':>9} {'ours/MOG2':>10} {'ours ms median':>15} {'p99':>7} "
           f"{'max':>7} {'state B/px':>10}" + ("  labels vs numpy" if args.check else ""))
     for size in sizes:
-        r = run_size(sequence, size, args.rounds, args.frames, args.backend, args.check)
+        r = run_size(sequence, size, args.rounds, args.frames, args.backend, args.check, args.stages)
         results.append(r)
         line = (f"{r['size']:>10} {r['ours_fps']:9.1f} {r['mog2_fps']:9.1f} {r['ratio']:9.2f}x "
                 f"{r['ours_ms']['median']:15.1f} {r['ours_ms']['p99']:7.1f} {r['ours_ms']['max']:7.1f} "
@@ -219,6 +286,12 @@ def main(argv=None) -> int:
             line += (f"  {r['frames_differing_from_numpy']} of {r['checked_frames']} frames differ; numpy reference "
                      f"{r['numpy_fps']:.1f} fps (compiled {r['speed_up_over_numpy']:.2f}x)")
         print(line, flush=True)
+        if args.stages:
+            st = r["stages"]
+            print(f"{'':>10} stage medians ms: " + ", ".join(f"{k} {v:.2f}" for k, v in st["median_ms"].items()))
+            for f in st["slowest"]:
+                print(f"{'':>10} slow frame {f['total_ms']:.1f} ms: " + ", ".join(
+                    f"{k} {v:.1f}" for k, v in f.items() if k != "total_ms"))
     targets = {r["size"]: r["ratio"] >= 2.0 for r in results if r["size"] in ("640x480", "1280x720")}
     if targets:
         print("target ours >= 2x MOG2: " + ", ".join(f"{k} {'met' if v else 'NOT met'}" for k, v in targets.items()))
