@@ -335,3 +335,13 @@ def test_tabulated_sigma_is_the_tables_sigma_temporal_per_channel():
     got = _noise_sigma(noise, image, backend="numba")
     np.testing.assert_array_equal(got, want)
     assert got.dtype == np.float32 and len(np.unique(got)) > 20
+
+
+def test_grid_copy_is_the_strided_view_copied():
+    rng = np.random.default_rng(4)
+    for dtype, top in ((np.uint8, 256), (np.uint16, 4096)):
+        frame = rng.integers(0, top, (23, 37, 3)).astype(dtype)
+        for step in (2, 3, 5):
+            got = kernels.grid_copy(frame, step)
+            np.testing.assert_array_equal(got, frame[::step, ::step])
+            assert got.dtype == dtype and got.flags.c_contiguous

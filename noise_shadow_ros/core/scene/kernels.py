@@ -68,7 +68,7 @@ def _inline(function):
 
 __all__ = ["AVAILABLE", "resolve_backend", "base_variance", "change_statistic", "background_update",
            "shadow_side_split", "size_filter", "offset_sums", "bilinear_lookup", "window_moments", "window_rejects",
-           "binned_median", "gain_rows", "drift_rows", "tabulated_sigma", "window_sums", "warm_up"]
+           "binned_median", "gain_rows", "drift_rows", "tabulated_sigma", "window_sums", "grid_copy", "warm_up"]
 
 LABEL_UNCHANGED, LABEL_SHADOW, LABEL_UNKNOWN, LABEL_CHANGE = 0, 50, 170, 255
 
@@ -602,6 +602,23 @@ def window_rejects(mean, var, slope, drift, bin_index, top, first, reject, half,
 
 
 @_jit
+def _grid_copy_kernel(frame, step, out):
+    for y in range(out.shape[0]):
+        for x in range(out.shape[1]):
+            for c in range(out.shape[2]):
+                out[y, x, c] = frame[y * step, x * step, c]
+
+
+def grid_copy(frame, step):
+    """``frame[::step, ::step].copy()`` (H, W, C) of an 8/16-bit frame in one compiled pass (numpy copies the
+    strided view element by element with its generic strided loop, several times slower)."""
+    h, w = frame.shape[:2]
+    out = np.empty((len(range(0, h, step)), len(range(0, w, step))) + frame.shape[2:], frame.dtype)
+    _grid_copy_kernel(frame, int(step), out)
+    return out
+
+
+@_jit
 def _window_sums_kernel(bin_index, var, mean, static, w, s, m):
     h, wd, nc = bin_index.shape
     for y in range(h):
@@ -756,6 +773,8 @@ def warm_up() -> float | None:
             moments = window_moments(np.ones((4, 2, 2, 3), dtype), np.arange(4, dtype=np.float32) - 1.5, 255.0, 8)
             window_rejects(*moments, np.ones((3, 8)), 2.0, 2, 5.0, 255.0)
             window_sums(moments[4], moments[1], moments[0], np.ones((2, 2), bool), 8)
+            if dtype != np.float32:
+                grid_copy(np.ones((4, 5, 3), dtype), 2)
         binned_median(np.zeros(3, np.int64), np.ones(3, np.float32), 2)
         _WARM["done"] = True
         _WARM["seconds"] = time.perf_counter() - t0

@@ -300,7 +300,11 @@ class SceneNoiseEstimator:
         sub = frame[::step, ::step]
         # 8/16-bit frames are kept as they are (a quarter / half of float32's memory; the same values once the
         # window converts them)
-        self._buffer.append(sub.copy() if sub.dtype in (np.uint8, np.uint16) else np.asarray(sub, dtype=np.float32))
+        if sub.dtype in (np.uint8, np.uint16):
+            compiled = _compiled() if frame.ndim == 3 and step > 1 else None
+            self._buffer.append(sub.copy() if compiled is None else compiled.grid_copy(frame, step))
+        else:
+            self._buffer.append(np.asarray(sub, dtype=np.float32))
         done = self._advance() if self.amortise else False
         if len(self._buffer) < self.window:
             return done
