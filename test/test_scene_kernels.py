@@ -345,3 +345,15 @@ def test_grid_copy_is_the_strided_view_copied():
             got = kernels.grid_copy(frame, step)
             np.testing.assert_array_equal(got, frame[::step, ::step])
             assert got.dtype == dtype and got.flags.c_contiguous
+
+
+def test_channel_binned_median_is_the_channels_binned_median_and_bincount():
+    rng = np.random.default_rng(8)
+    bin_index = rng.integers(0, 12, (9, 11, 3)).astype(np.int64)
+    values = rng.integers(0, 9, (9, 11, 3)).astype(np.float32)         # ties
+    for c in range(3):
+        median, count = kernels.channel_binned_median(bin_index, values, c, 14)   # bins 12, 13 empty
+        np.testing.assert_array_equal(median, kernels.binned_median(bin_index[..., c].ravel(),
+                                                                    values[..., c].ravel(), 14))
+        np.testing.assert_array_equal(count, np.bincount(bin_index[..., c].ravel(), minlength=14))
+        assert np.isnan(median[-1]) and count.dtype == np.int64

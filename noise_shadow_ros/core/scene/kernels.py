@@ -68,7 +68,7 @@ def _inline(function):
 
 __all__ = ["AVAILABLE", "resolve_backend", "base_variance", "change_statistic", "background_update",
            "shadow_side_split", "size_filter", "offset_sums", "bilinear_lookup", "window_moments", "window_rejects",
-           "binned_median", "gain_rows", "drift_rows", "tabulated_sigma", "window_sums", "grid_copy", "warm_up"]
+           "binned_median", "gain_rows", "drift_rows", "tabulated_sigma", "window_sums", "grid_copy", "channel_binned_median", "warm_up"]
 
 LABEL_UNCHANGED, LABEL_SHADOW, LABEL_UNKNOWN, LABEL_CHANGE = 0, 50, 170, 255
 
@@ -645,12 +645,12 @@ def window_sums(bin_index, var, mean, static, bins):
 
 
 @_jit
-def _binned_median_kernel(index, values, bins, out):
+def _binned_median_kernel(index, values, bins, out, counts):
     """Per bin, the median of its values (NaN for an empty bin): the values grouped by bin (a counting sort),
     the mean of each group's two middle values, found by selection (one partition at the upper middle, the
     lower middle as the largest value below it: the same order statistics as a sort gives, in linear instead
     of ``n log n`` time; a third of the sort's time on a 320x240 window)."""
-    counts = np.zeros(bins, np.int64)
+    counts[:] = 0
     for k in range(index.shape[0]):
         counts[index[k]] += 1
     starts = np.zeros(bins + 1, np.int64)
@@ -682,8 +682,34 @@ def _binned_median_kernel(index, values, bins, out):
 def binned_median(index, values, bins):
     """:func:`~.scene_noise._binned_median` compiled: the same medians (float64 (bins,))."""
     out = np.empty(int(bins), np.float64)
-    _binned_median_kernel(np.ascontiguousarray(index, np.int64), np.ascontiguousarray(values), int(bins), out)
+    _binned_median_kernel(np.ascontiguousarray(index, np.int64), np.ascontiguousarray(values), int(bins), out,
+                          np.empty(int(bins), np.int64))
     return out
+
+
+@_jit
+def _channel_median_kernel(bin_index, values, c, bins, out, counts):
+    h, w = bin_index.shape[0], bin_index.shape[1]
+    index = np.empty(h * w, np.int64)
+    flat = np.empty(h * w, values.dtype)
+    k = 0
+    for y in range(h):
+        for x in range(w):
+            index[k] = bin_index[y, x, c]
+            flat[k] = values[y, x, c]
+            k += 1
+    _binned_median_kernel(index, flat, bins, out, counts)
+
+
+def channel_binned_median(bin_index, values, c, bins):
+    """``(medians, counts)`` per bin of channel ``c`` of (H, W, C) arrays: :func:`binned_median` of
+    ``bin_index[..., c].ravel()``, ``values[..., c].ravel()`` and their ``np.bincount``, without the strided
+    copies (the scene noise window's first estimate, one channel a step)."""
+    out = np.empty(int(bins), np.float64)
+    counts = np.empty(int(bins), np.int64)
+    _channel_median_kernel(np.ascontiguousarray(bin_index, np.int64), np.ascontiguousarray(values), int(c),
+                           int(bins), out, counts)
+    return out, counts
 
 
 # ------------------------------------------------------------------------------------------ shadow model
@@ -776,6 +802,7 @@ def warm_up() -> float | None:
             if dtype != np.float32:
                 grid_copy(np.ones((4, 5, 3), dtype), 2)
         binned_median(np.zeros(3, np.int64), np.ones(3, np.float32), 2)
+        channel_binned_median(np.zeros((2, 2, 3), np.int64), np.ones((2, 2, 3), np.float32), 1, 2)
         _WARM["done"] = True
         _WARM["seconds"] = time.perf_counter() - t0
         return _WARM["seconds"]

@@ -390,8 +390,12 @@ class SceneNoiseEstimator:
         # robust first estimate per channel and bin: median of per-pixel variances / median of chi2(n-1)/(n-1)
         first = np.empty((nc, self.bins))
         for c in range(nc):  # loop over channels only; the work inside is vectorised
-            median = _binned_median(bin_index[..., c].ravel(), var[..., c].ravel(), self.bins) / self._median_factor
-            count = np.bincount(bin_index[..., c].ravel(), minlength=self.bins)
+            if compiled is not None and var.dtype == np.float32:   # the same medians and counts, in one pass
+                median, count = compiled.channel_binned_median(bin_index, var, c, self.bins)
+                median = median / self._median_factor
+            else:
+                median = _binned_median(bin_index[..., c].ravel(), var[..., c].ravel(), self.bins) / self._median_factor
+                count = np.bincount(bin_index[..., c].ravel(), minlength=self.bins)
             first[c] = _smooth_noise_curve(median, count, self.bins)
             yield
         if compiled is not None:
