@@ -213,7 +213,7 @@ def _set_rate(pipe, value):
 POST_CALIBRATION = {
     "occlusion": lambda p, v: setattr(p, "occlusion", v),
     "shadow_side": lambda p, v: setattr(p, "shadow_side", bool(v)),
-    "hull": lambda p, v: setattr(p, "hull", bool(v)),
+    "hull": lambda p, v: setattr(p, "hull", v if v == "between" else bool(v)),
     "enclosed_fraction": lambda p, v: setattr(p, "enclosed_fraction", float(v)),
     "hull_min_area": lambda p, v: setattr(p, "hull_min_area", int(v)),
     "background_rate": _set_rate,

@@ -218,11 +218,30 @@ CHOICE_GRID: dict[str, dict] = {
                                                                 "attached_evidence": "object",
                                                                 "enclosed_fraction": 0.0},
     "learned error, hull, no enclosed fill": {"shadow_options": {"learned_error": True}, "enclosed_fraction": 0.0},
+    # round 3: region-level evidence on the swept pixels (texture pooled over the region, else its contact with
+    # the scene beyond the object)
+    "region evidence, contact 0.3": {"attached_evidence": "region", "attached_contact": 0.3},
+    "region evidence, contact 0.5": {"attached_evidence": "region", "attached_contact": 0.5},
+    "region evidence, contact 0.7": {"attached_evidence": "region", "attached_contact": 0.7},
+    # edge-aware windows: each over the shadow-like pixels only
+    "edge-aware scene-share evidence": {"attached_evidence": "scene", "attached_edge_aware": True},
+    "edge-aware object evidence": {"attached_evidence": "object", "attached_edge_aware": True},
+    "edge-aware cast evidence": {"attached_evidence": "cast", "attached_edge_aware": True},
+    "edge-aware region evidence, contact 0.5": {"attached_evidence": "region", "attached_contact": 0.5,
+                                                "attached_edge_aware": True},
+    # the outline along rows and columns instead of the convex hull (steps.between_fill)
+    "between fill, scene-share evidence": {"hull": "between"},
+    "between fill, no evidence": {"hull": "between", "attached_evidence": False},
+    "between fill, no enclosed fill": {"hull": "between", "enclosed_fraction": 0.0},
+    # edge-aware scene-share evidence, the object's sure change behind a pixel looked for in a band across the
+    # shadow axis (side_band px)
+    **{f"edge-aware scene-share, side band {b}": {"attached_edge_aware": True, "side_band": b}
+       for b in (3, 6, 10, 16)},
 }
 
 # the entries before the learned error (its default since round 2) are scored as they were: without it
 for _name, _options in CHOICE_GRID.items():
-    if not _name.startswith("learned error"):
+    if not _name.startswith(("learned error", "region", "edge-aware", "between")):
         _options["shadow_options"] = {"learned_error": False, **_options.get("shadow_options", {})}
 
 

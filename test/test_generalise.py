@@ -276,3 +276,98 @@ def test_attached_step_at_the_swept_pixels_equals_the_full_frame_evidence_on_str
             rho_at, snr2_at = texture_correlation_at(image, reference, variance, np.flatnonzero(mask), radius)
             np.testing.assert_array_equal(rho_at, rho[mask])
             np.testing.assert_array_equal(snr2_at, snr2[mask])
+
+
+# ---------------------------------------------------------------- round 3: edge-aware windows, side band, regions
+def test_edge_aware_windows_see_only_the_shadow_side_of_an_object_boundary():
+    """Beside an object's boundary a 7x7 window straddles object and shadow, and the shadow's pixels there read as
+    'object'; with the windows over the shadow-like pixels only, they read as cast. The masked window statistics
+    equal a direct computation over the window's masked pixels."""
+    from noise_shadow_ros.core.scene.attached import texture_correlation, texture_correlation_at
+
+    rng = np.random.default_rng(3)
+    ref = _textured(rng)
+    img = ref.copy()
+    img[:, 30:] *= np.float32(0.4)                                        # the cast shadow, right of column 30
+    img[:, :30] = _textured(np.random.default_rng(9))[:, :30] * 0.5      # the object, left of it
+    img += rng.normal(0, 1.0, img.shape).astype(np.float32)
+    var = np.ones_like(img)
+    shadow_like = np.zeros(ref.shape[:2], bool)
+    shadow_like[:, 30:] = True
+    change = np.ones(ref.shape[:2], bool)
+    near = np.zeros_like(shadow_like)
+    near[5:-5, 30:33] = True                                              # shadow pixels within 2 px of the object
+    plain = attached_shadow_step(change, shadow_like, img, ref, var, mode="cast")
+    aware = attached_shadow_step(change, shadow_like, img, ref, var, mode="cast", edge_aware=True)
+    assert np.mean(~plain[near]) < 0.5                                    # straddling windows: few given back
+    assert np.mean(~aware[near]) > 0.95                                   # edge-aware: the shadow is shadow
+    # the masked statistics against the direct sums at one pixel (y 20, x 31: its window has 5 of 7 columns in)
+    rho, snr2 = texture_correlation(img, ref, var, 3, mask=shadow_like)
+    y, x = 20, 31
+    win = (slice(y - 3, y + 4), slice(x - 3, x + 4))
+    m = shadow_like[win]
+    i, b = img[win][m].astype(float), ref[win][m].astype(float)           # (35, 3)
+    di, db = i - i.mean(axis=0), b - b.mean(axis=0)
+    expected = (di * db).sum() / np.sqrt((di**2).sum() * (db**2).sum())
+    assert rho[y, x] == pytest.approx(expected, abs=1e-4)
+    a = i.sum() / b.sum()
+    assert snr2[y, x] == pytest.approx(a * a * (db**2).mean(axis=0).sum() / 3.0, rel=1e-3)
+    flat = np.flatnonzero(near)
+    rho_at, snr2_at = texture_correlation_at(img, ref, var, flat, 3, mask=shadow_like)
+    np.testing.assert_allclose(rho_at, rho.ravel()[flat], atol=1e-6)
+    np.testing.assert_allclose(snr2_at, snr2.ravel()[flat], rtol=1e-5)
+
+
+def test_side_band_finds_the_cast_shadow_below_a_dark_object_whose_columns_have_no_sure_pixel():
+    """A dark car: every pixel of its lower body is shadow-like, sure change only in alternate columns of its
+    upper body; its cast shadow lies below it (axis down). Without the band the all-shadow-like columns' walk
+    back meets no change, and their shadow stays with the car; with it, the far end of every column is cast."""
+    from noise_shadow_ros.core.scene.geometry import shadow_side_split
+
+    sure = np.zeros((40, 30), bool)
+    sure[5:10, 5:25:3] = True                     # sure pixels in columns 5, 8, ..., 23 only
+    candidates = np.zeros_like(sure)
+    candidates[5:30, 5:25] = True                 # the dark body (rows 5-22) and its shadow (rows 23-29)
+    candidates &= ~sure
+    plain = shadow_side_split(candidates, sure, (1, 0))
+    banded = shadow_side_split(candidates, sure, (1, 0), band=2)
+    no_sure_columns = [c for c in range(5, 25) if c not in range(5, 25, 3)]
+    assert not plain[:, no_sure_columns].any()
+    assert banded[27:30, 5:25].all()              # the far end of every column: cast
+    assert not banded[5:16, 5:25].any()           # the body near its sure pixels: not
+    np.testing.assert_array_equal(shadow_side_split(candidates, sure, (1, 0), backend="numba", band=2), banded)
+    assert not shadow_side_split(candidates, sure, None, band=2).any()
+
+
+def test_between_fill_takes_what_the_object_bounds_and_leaves_what_reaches_the_scene():
+    from noise_shadow_ros.core.detect.steps import between_fill
+
+    change = np.zeros((20, 20), bool)
+    change[2:6, 5:15] = True
+    change[12:14, 5:15] = True
+    change[6:12, 5] = True                        # a "C": top, bottom and the left side
+    shadow = np.zeros_like(change)
+    shadow[6:12, 6:10] = True                     # inside the C: bounded by the blob above and below
+    shadow[14:18, 5:15] = True                    # below the C, reaching the scene: a cast shadow
+    shadow[6:9, 14:18] = True                     # right of the C's opening, reaching the scene
+    out = between_fill(change, shadow, 10)
+    assert out[6:12, 6:10].all() and not out[14:18].any() and not out[6:9, 14:18].any()
+    assert not between_fill(change, shadow, 1000)[6:12, 6:10].any()     # blobs below min_area bound nothing
+
+
+def test_swept_regions_contact_is_the_share_of_the_ring_on_the_scene():
+    from noise_shadow_ros.core.scene.attached import swept_regions
+
+    sure = np.zeros((20, 20), bool)
+    sure[2:10, 2:10] = True
+    swept = np.zeros_like(sure)
+    swept[4:6, 4:6] = True                        # inside the object: its ring is all sure change
+    swept[10:13, 2:10] = True                     # below it: ring = the object's bottom row + the scene
+    change = sure | swept
+    labels, contact, n = swept_regions(swept, sure, change)
+    assert n == 3
+    inner, below = labels[4, 4], labels[11, 5]
+    assert contact[inner] == 0.0
+    ring = ndimage.binary_dilation(swept & (labels == below), np.ones((3, 3))) & ~swept
+    assert contact[below] == pytest.approx(np.count_nonzero(ring & ~change) / np.count_nonzero(ring))
+    assert 0.5 < contact[below] < 1.0

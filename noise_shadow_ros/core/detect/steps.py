@@ -37,8 +37,8 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-__all__ = ["DECISION_STEPS", "MASK_STEPS", "fill_enclosed_holes", "hull_fill", "shadow_line_test", "below_umbra",
-           "apply_mask_steps"]
+__all__ = ["DECISION_STEPS", "MASK_STEPS", "fill_enclosed_holes", "hull_fill", "between_fill", "shadow_line_test",
+           "below_umbra", "apply_mask_steps"]
 
 #: Every named step and what it does (see the module docstring).
 DECISION_STEPS = {
@@ -95,6 +95,52 @@ def hull_fill(change: np.ndarray, shadow: np.ndarray, min_area: int = 30, backen
         points = np.stack([xs + x, ys + y], axis=1).astype(np.int32)
         cv2.fillConvexPoly(hulls, cv2.convexHull(points), 1)
     return change | (shadow & hulls.astype(bool))
+
+
+def _nearest_stop_label(stop: np.ndarray, labels: np.ndarray, axis: int, forward: bool) -> np.ndarray:
+    """Per pixel, the blob label (``labels``; 0 none) of the nearest ``stop`` pixel at or before it along
+    ``axis`` (``forward``) or at or after it (not ``forward``); 0 where the image border comes first."""
+    if not forward:
+        return np.flip(_nearest_stop_label(np.flip(stop, axis), np.flip(labels, axis), axis, True), axis)
+    n = stop.shape[axis]
+    shape = [1, 1]
+    shape[axis] = n
+    index = np.arange(n, dtype=np.int32).reshape(shape)
+    position = np.maximum.accumulate(np.where(stop, index, -1), axis=axis)
+    found = np.take_along_axis(labels, np.maximum(position, 0), axis=axis)
+    return np.where(position >= 0, found, 0)
+
+
+def between_fill(change: np.ndarray, shadow: np.ndarray, min_area: int = 30) -> np.ndarray:
+    """Shadow pixels that lie *between* two parts of one change blob (of at least ``min_area`` px) become change:
+    along the pixel's row or its column, the run of shadow pixels it is in ends, on both sides, on pixels of the
+    same blob. An object's own dark part (dark trousers between a light shirt and shoes, a car's window inside
+    its frame, the shade under a car between its wheels) is bounded by the object; a shadow cast beside it, or at
+    a person's feet, reaches the unchanged scene in every row and column it spans -- where the convex hull
+    (:func:`hull_fill`) takes everything inside the outline, the attached shadow beside the feet included.
+    Vectorised over the box of the change blobs (cumulative maxima along rows and columns). Returns the new
+    change mask."""
+    change = np.asarray(change, bool)
+    shadow = np.asarray(shadow, bool) & ~change
+    rows = np.flatnonzero(change.any(axis=1))
+    if rows.size == 0 or not shadow.any():
+        return change.copy()
+    cols = np.flatnonzero(change.any(axis=0))
+    box = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
+    ch, sh = change[box], shadow[box]
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(ch.astype(np.uint8), connectivity=8)
+    big = stats[:, cv2.CC_STAT_AREA] >= min_area
+    big[0] = False
+    labels = np.where(big[labels], labels, 0).astype(np.int32)
+    stop = ~sh                       # a run of shadow pixels ends on any other pixel (blob, or the scene)
+    inside = np.zeros(sh.shape, bool)
+    for axis in (0, 1):
+        before = _nearest_stop_label(stop, labels, axis, True)
+        after = _nearest_stop_label(stop, labels, axis, False)
+        inside |= (before == after) & (before > 0)
+    out = change.copy()
+    out[box] |= sh & inside
+    return out
 
 
 def _sum3(x: np.ndarray) -> np.ndarray:

@@ -43,24 +43,38 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-__all__ = ["texture_correlation", "texture_correlation_at", "texture_evidence", "attached_shadow_step", "SweptShare"]
+__all__ = ["texture_correlation", "texture_correlation_at", "texture_evidence", "attached_shadow_step", "SweptShare",
+           "swept_regions"]
 
 EVIDENCE_NONE, EVIDENCE_CAST, EVIDENCE_OBJECT = 0, 1, 2
 
 
+def _window_means(image: np.ndarray, reference: np.ndarray, k: int, mask: np.ndarray | None) -> np.ndarray:
+    """The five window means (..., 15) of the three channels -- E[I], E[B], E[IB], E[I^2], E[B^2] -- over
+    ``k x k`` windows (mirrored at the border), in one box filter (each channel filtered on its own: the same
+    values as five separate calls). With ``mask`` (H, W) bool: over the window's pixels inside the mask only
+    (edge-aware: a window beside an object's boundary sees only its own side), NaN where it holds fewer than
+    ``k`` of them."""
+    stack = np.concatenate([image, reference, image * reference, image * image, reference * reference], axis=2)
+    if mask is None:
+        return cv2.boxFilter(stack, cv2.CV_32F, (k, k), normalize=True, borderType=cv2.BORDER_REFLECT)
+    m = np.asarray(mask, np.float32)
+    sums = cv2.boxFilter(stack * m[..., None], cv2.CV_32F, (k, k), normalize=False, borderType=cv2.BORDER_REFLECT)
+    count = cv2.boxFilter(m, cv2.CV_32F, (k, k), normalize=False, borderType=cv2.BORDER_REFLECT)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where((count >= k)[..., None], sums / np.maximum(count, 1.0)[..., None], np.nan)
+
+
 def texture_correlation(image: np.ndarray, reference: np.ndarray, image_variance: np.ndarray,
-                        radius: int = 3) -> tuple[np.ndarray, np.ndarray]:
+                        radius: int = 3, mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Per pixel, over a ``(2 radius + 1)^2`` window and the three channels pooled: the normalised correlation
     ``rho`` of the image with the reference, and the texture's ``snr^2`` in the image (module docstring).
     ``image``, ``reference`` linear (H, W, 3); ``image_variance`` the image's temporal noise variance (H, W, 3).
-    Windows at the image's border are mirrored (``BORDER_REFLECT``)."""
+    Windows at the image's border are mirrored (``BORDER_REFLECT``). ``mask``: the windows' pixels inside it
+    only (:func:`_window_means`; a window with too few of them has ``snr^2`` 0: no evidence)."""
     image = np.asarray(image, np.float32)
     reference = np.asarray(reference, np.float32)
-    k = 2 * int(radius) + 1
-    # the five window means of the three channels in one box filter (each channel filtered on its own: the
-    # same values as five separate calls)
-    stack = np.concatenate([image, reference, image * reference, image * image, reference * reference], axis=2)
-    means = cv2.boxFilter(stack, cv2.CV_32F, (k, k), normalize=True, borderType=cv2.BORDER_REFLECT)
+    means = _window_means(image, reference, 2 * int(radius) + 1, mask)
     return _correlation_from_means(means, np.asarray(image_variance, np.float32))
 
 
@@ -75,7 +89,8 @@ def _correlation_from_means(means: np.ndarray, image_variance: np.ndarray) -> tu
     a = mi.sum(axis=-1) / np.maximum(mb.sum(axis=-1), 1e-6)
     noise = image_variance.sum(axis=-1)
     snr2 = a * a * vb_s / np.maximum(noise, 1e-9)
-    return rho.astype(np.float32), snr2.astype(np.float32)
+    snr2 = np.where(np.isfinite(snr2), snr2, 0.0)    # a masked window with too few pixels: no evidence
+    return np.nan_to_num(rho).astype(np.float32), snr2.astype(np.float32)
 
 
 _TILE = 16
@@ -100,7 +115,8 @@ def _regions(flat: np.ndarray, shape: tuple[int, int], radius: int):
 
 
 def texture_correlation_at(image: np.ndarray, reference: np.ndarray, image_variance: np.ndarray,
-                           flat: np.ndarray, radius: int = 3) -> tuple[np.ndarray, np.ndarray]:
+                           flat: np.ndarray, radius: int = 3,
+                           mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """:func:`texture_correlation` at the pixels ``flat`` (flat indices, e.g. ``np.flatnonzero(mask)``) only:
     ``rho`` and ``snr^2`` there, in ``flat``'s order -- the same values, at a cost that grows with the area of
     the boxes around the pixels' groups, not with the frame's.
@@ -120,8 +136,7 @@ def texture_correlation_at(image: np.ndarray, reference: np.ndarray, image_varia
     fy, fx = flat // w, flat % w
     for (y, x, bh, bw), (y0, y1, x0, x1) in _regions(flat, (h, w), int(radius)):
         im, rf = image[y0:y1, x0:x1], reference[y0:y1, x0:x1]
-        stack = np.concatenate([im, rf, im * rf, im * im, rf * rf], axis=2)
-        means = cv2.boxFilter(stack, cv2.CV_32F, (k, k), normalize=True, borderType=cv2.BORDER_REFLECT)
+        means = _window_means(im, rf, k, None if mask is None else mask[y0:y1, x0:x1])
         # the pixels of ``flat`` in this box
         inside = (fy >= y) & (fy < y + bh) & (fx >= x) & (fx < x + bw)
         iy, ix = fy[inside], fx[inside]
@@ -195,10 +210,35 @@ class SweptShare:
             self.cast, self.object = float(state["attached_cast"]), float(state["attached_object"])
 
 
+def swept_regions(swept: np.ndarray, sure: np.ndarray, change: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """The connected regions (8-connected) of the ``swept`` pixels and, per region, the share of its outer ring
+    (the pixels 8-adjacent to it, outside it) that is *not* the object's sure change: ``(labels, contact, n)``,
+    ``labels`` (H, W) int32 (0 outside every region), ``contact`` (n,) float (index 0 unused). A ring pixel is
+    sure change (``sure``: change before the outline steps) or not changed at all (``~change``: the unchanged
+    scene, or shadow beyond the outline). A cast shadow attached to its object touches the object at one end and
+    lies on the scene everywhere else (contact near 1); an object's own dark part lies inside its object
+    (a car's window: contact near 0). Cost: one labelling and one 3x3 dilation of the caller's crop."""
+    swept = np.asarray(swept, bool)
+    n, labels = cv2.connectedComponents(swept.astype(np.uint8), connectivity=8)
+    # each ring pixel takes the label of a region beside it (regions are not 8-adjacent, so at most two
+    # labels meet only across a one-pixel gap: the larger is taken)
+    grown = cv2.dilate(labels.astype(np.float32), np.ones((3, 3), np.uint8)).astype(np.int32)
+    ring = (grown > 0) & ~swept
+    owner = grown[ring]
+    on_sure = np.asarray(sure, bool)[ring]
+    off = ~np.asarray(change, bool)[ring]
+    sure_count = np.bincount(owner[on_sure], minlength=n).astype(float)
+    scene_count = np.bincount(owner[off & ~on_sure], minlength=n).astype(float)
+    contact = scene_count / np.maximum(scene_count + sure_count, 1.0)
+    return labels.astype(np.int32), contact, int(n)
+
+
 def attached_shadow_step(change: np.ndarray, swept: np.ndarray, image, reference, image_variance,
                          radius: int = 3, min_snr: float = 2.0, cast_correlation: float = 0.6,
                          object_correlation: float = 0.3, mode: str = "object",
-                         details: dict | None = None, share: SweptShare | None = None) -> np.ndarray:
+                         details: dict | None = None, share: SweptShare | None = None,
+                         sure: np.ndarray | None = None, min_contact: float = 0.5,
+                         min_textured: float = 0.25, edge_aware: bool = False) -> np.ndarray:
     """The change mask after the evidence on the ``swept`` pixels (shadow-like pixels the outline step made
     change): ``mode="object"`` (default) keeps as change those whose window has texture but not the reference's
     (``rho < cast_correlation``) and gives every other back to the shadow (the pixel test said shadow; nothing
@@ -206,10 +246,12 @@ def attached_shadow_step(change: np.ndarray, swept: np.ndarray, image, reference
     none); ``mode="scene"`` (with ``share``): textured pixels by their evidence (cast -> shadow, otherwise
     change), flat ones by the scene's majority (:class:`SweptShare`), which this frame's evidence then updates.
     Returns the new change mask (the caller labels the returned pixels shadow: they passed the shadow test)."""
-    if mode not in ("object", "cast", "scene"):
-        raise ValueError(f"attached_shadow_step: mode must be 'object', 'cast' or 'scene', got {mode!r}")
+    if mode not in ("object", "cast", "scene", "region"):
+        raise ValueError(f"attached_shadow_step: mode must be 'object', 'cast', 'scene' or 'region', got {mode!r}")
     if mode == "scene" and share is None:
         raise ValueError("attached_shadow_step: mode 'scene' needs a SweptShare")
+    if mode == "region" and sure is None:
+        raise ValueError("attached_shadow_step: mode 'region' needs the sure change mask")
     change = np.asarray(change, bool)
     flat = np.flatnonzero(np.asarray(swept, bool) & change)
     if flat.size == 0:
@@ -217,13 +259,26 @@ def attached_shadow_step(change: np.ndarray, swept: np.ndarray, image, reference
     # evidence at the swept pixels only (texture_correlation_at); with mode "object" a textured window is the
     # object's unless it shows the reference's texture: the in-between band (chance correlations of a small
     # window) is not taken as a shadow
-    rho, snr2 = texture_correlation_at(image, reference, image_variance, flat, radius)
+    # edge-aware: each window over the shadow-like pixels only (``swept``: the object's sure change and the
+    # unchanged scene beyond the shadow's edge left out), so that a window beside the object's boundary or
+    # across the penumbra sees only the one attenuation of the region it is in
+    rho, snr2 = texture_correlation_at(image, reference, image_variance, flat, radius,
+                                       mask=np.asarray(swept, bool) if edge_aware else None)
     evidence = _evidence_of(rho, snr2, min_snr, cast_correlation,
                             object_correlation if mode == "cast" else cast_correlation)
     if mode == "cast":
         cast = evidence == EVIDENCE_CAST
     elif mode == "object":
         cast = evidence != EVIDENCE_OBJECT
+    elif mode == "region":
+        labels, contact, n = swept_regions(np.asarray(swept, bool) & change, sure, change)
+        owner = labels.ravel()[flat]
+        n_cast = np.bincount(owner[evidence == EVIDENCE_CAST], minlength=n)
+        n_object = np.bincount(owner[evidence == EVIDENCE_OBJECT], minlength=n)
+        size = np.bincount(owner, minlength=n)
+        textured = (n_cast + n_object) >= np.maximum(min_textured * size, 1)
+        region_cast = np.where(textured, n_cast > n_object, contact >= min_contact)
+        cast = region_cast[owner]
     else:
         flat_shadow = share.flat_is_shadow()
         cast = (evidence == EVIDENCE_CAST) | ((evidence == EVIDENCE_NONE) & flat_shadow)

@@ -164,13 +164,26 @@ def run_lengths(stop: np.ndarray, forward: bool = True) -> np.ndarray:
 
 
 def shadow_side_split(candidates: np.ndarray, change: np.ndarray, axis: tuple[int, int] | None,
-                      backend: str = "numpy") -> np.ndarray:
+                      backend: str = "numpy", band: int = 0) -> np.ndarray:
     """The ``candidates`` (shadow-like pixels, e.g. inside an object's hull) that belong to a cast shadow: walking
     along the shadow ``axis`` the run of candidates ends on a pixel that is neither candidate nor ``change``
     (the background) at distance ``t``; walking back it meets ``change`` (the object's sure pixels) at distance
     ``u`` with only candidates between. The pixel is cast shadow when ``t < u``. Without an ``axis``, or where
     no change lies behind the pixel, nothing is returned for it. ``backend="numba"``: the compiled column walk
-    (:func:`~.kernels.shadow_side_split`, the same mask)."""
+    (:func:`~.kernels.shadow_side_split`, the same mask).
+
+    ``band`` > 0: the object's change behind a pixel is looked for in a band of ``band`` px either side across
+    the axis: the candidates within the band of a ``change`` pixel (a 1 x (2 band + 1) dilation across the axis)
+    count as the object's (they are not returned, and they end the walk back as change does). A dark object's
+    line along the axis made of shadow-like pixels only (a dark car's face, all of it on the road's shadow
+    line: CDnet highway) then borrows its neighbours' sure pixels, and the far end of its run on the scene --
+    the cast shadow below the car -- is found, where without the band the walk back met no change and nothing
+    was returned (``bench_cdnet.py --analysis``, round 3)."""
+    if band > 0 and axis is not None:
+        candidates = np.asarray(candidates, bool)
+        across = (1, 2 * int(band) + 1) if axis[0] != 0 else (2 * int(band) + 1, 1)   # (rows, cols) of the kernel
+        near = cv2.dilate(np.asarray(change, np.uint8), np.ones(across, np.uint8)).astype(bool) & candidates
+        candidates, change = candidates & ~near, np.asarray(change, bool) | near
     if backend == "numba":
         from .kernels import shadow_side_split as compiled
 

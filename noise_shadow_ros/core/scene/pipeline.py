@@ -38,7 +38,7 @@ import numpy as np
 
 from noise_shadow_ros.core.detect.common import chi_square_bound
 from noise_shadow_ros.core.detect.postfilter import remove_small_blobs
-from noise_shadow_ros.core.detect.steps import fill_enclosed_holes, hull_fill, shadow_line_test
+from noise_shadow_ros.core.detect.steps import between_fill, fill_enclosed_holes, hull_fill, shadow_line_test
 
 from .attached import SweptShare, attached_shadow_step
 from .background import SelfUpdatingBackground, channel_rows, lit_gain, median_rows, sample_step
@@ -124,7 +124,7 @@ def bounding_box(mask: np.ndarray, margin: int = 0) -> tuple[slice, slice] | Non
 
 
 def _attached_in_box(change, shadow, image, reference, image_sigma, noise, details, mode, radius, share,
-                     backend="numpy"):
+                     backend="numpy", sure=None, min_contact=0.5, edge_aware=False):
     """:func:`~.attached.attached_shadow_step` on the box around the swept pixels (shadow-like pixels made
     change), widened by the evidence window's half-width plus one: every swept pixel's window lies inside it
     (or meets the image border where the full frame's does), so the decisions are the full frame's, at the
@@ -135,7 +135,9 @@ def _attached_in_box(change, shadow, image, reference, image_sigma, noise, detai
     sub_details = {} if details is not None else None
     sigma = _noise_sigma(noise, image[box], backend) if image_sigma is None else image_sigma[box]
     sub = attached_shadow_step(change[box], shadow[box], image[box], reference[box], sigma**2,
-                               details=sub_details, mode=mode, radius=radius, share=share)
+                               details=sub_details, mode=mode, radius=radius, share=share,
+                               sure=None if sure is None else sure[box], min_contact=min_contact,
+                               edge_aware=edge_aware)
     change = change.copy()
     change[box] = sub
     if details is not None:
@@ -244,6 +246,9 @@ def classify_scene(
     attached: bool | str = False,
     attached_radius: int = 3,
     attached_share: SweptShare | None = None,
+    attached_contact: float = 0.5,
+    attached_edge_aware: bool = False,
+    side_band: int = 0,
     backend: str = "numpy",
     changed: np.ndarray | None = None,
     base: np.ndarray | None = None,
@@ -345,7 +350,11 @@ def classify_scene(
             details["change_size"] = change.copy()
         if hull:
             sure = change
-            if occlusion == "outline":
+            if hull == "between":
+                # evidence of the object's outline along rows and columns, not its convex hull: a shadow-like
+                # pixel bounded on both sides by the same blob is the object's (steps.between_fill)
+                change = between_fill(change, shadow, hull_min_area)
+            elif occlusion == "outline":
                 # pixels below the umbra still delimit the object's outline (its own darkest parts and the
                 # contact shadow both lie at its edge); inside that hull, any shadow-like pixel is the object's
                 outline = size_filter(change | occluded_map, enclosed_fraction=enclosed_fraction, backend=backend)
@@ -355,14 +364,15 @@ def classify_scene(
             if shadow_axis is not None:
                 # the hull swept in shadow-like pixels; those nearer the background beyond the object (along
                 # the learned shadow direction) than the object's sure change behind them are its cast shadow
-                cast = shadow_side_split(shadow, sure, shadow_axis, backend=backend)
+                cast = shadow_side_split(shadow, sure, shadow_axis, backend=backend, band=side_band)
                 change = change & ~(cast & ~sure)
                 if details is not None:
                     details["cast"] = cast
             if attached:
                 change = _attached_in_box(change, shadow, image, reference, image_sigma, noise, details,
                                           attached if isinstance(attached, str) else "object", attached_radius,
-                                          attached_share, backend)
+                                          attached_share, backend, sure=sure, min_contact=attached_contact,
+                                          edge_aware=attached_edge_aware)
         shadow &= ~change
     labels[shadow] = LABEL_SHADOW
     labels[change] = LABEL_CHANGE
@@ -469,6 +479,9 @@ class VideoPipeline:
         shadow_side: bool = True,
         attached_evidence: bool | str = "scene",
         attached_radius: int = 3,
+        attached_contact: float = 0.5,
+        attached_edge_aware: bool = False,
+        side_band: int = 0,
         detector: str = "scene",
         method: str = "noise_limited",
         shadow_options: dict | None = None,
@@ -491,17 +504,22 @@ class VideoPipeline:
             raise ValueError(f"gain_estimate must be 'lit_mode' or 'median', got {gain_estimate!r}")
         self.gain_estimate = gain_estimate
         self.enclosed_fraction = float(enclosed_fraction)
-        self.hull = bool(hull)
+        if hull not in (True, False, "between"):
+            raise ValueError(f"hull must be True, False or 'between', got {hull!r}")
+        self.hull = hull
         self.hull_min_area = int(hull_min_area)
         self.misalignment = bool(misalignment)
         self.occlusion = occlusion
         self.shadow_side = bool(shadow_side)
-        if attached_evidence not in (False, "object", "cast", "scene"):
-            raise ValueError(f"attached_evidence must be 'object', 'cast', 'scene' or False, "
+        if attached_evidence not in (False, "object", "cast", "scene", "region"):
+            raise ValueError(f"attached_evidence must be 'object', 'cast', 'scene', 'region' or False, "
                              f"got {attached_evidence!r}")
         self.attached_share = SweptShare()
         self.attached_evidence = attached_evidence
         self.attached_radius = int(attached_radius)
+        self.attached_contact = float(attached_contact)
+        self.attached_edge_aware = bool(attached_edge_aware)
+        self.side_band = int(side_band)
         self.shadow_direction = ShadowDirection()
         self.jitter_px = 0.0
         self.last_gain = np.ones(3)
@@ -686,6 +704,8 @@ class VideoPipeline:
                                     hull_min_area=self.hull_min_area, reference_sigma=sigma_ref,
                                     image_sigma=sigma_img, attached=self.attached_evidence,
                                     attached_radius=self.attached_radius, attached_share=self.attached_share,
+                                    attached_contact=self.attached_contact,
+                                    attached_edge_aware=self.attached_edge_aware, side_band=self.side_band,
                                     backend=self.backend, changed=changed, base=base)
             if roi is not None:
                 labels[~roi] = LABEL_UNCHANGED                 # outside: never change or shadow
