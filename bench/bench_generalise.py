@@ -157,6 +157,62 @@ Report run (``python bench/bench_generalise.py --json``, 2 shared cores, 13 min)
 9); without the hull 0.693 / 6.4 %, 7 of 16; MOG2 / KNN / Cucchiara 0.594 / 34.0 %, 0.621 / 36.1 %, 0.542 /
 35.7 %. CDnet highway, whole: ours 0.850 / 21.3 % (round 1: 0.857 / 13.1 %), without the hull 0.594 / 0.3 %,
 KNN 0.818 / 60.9 %. ISTD 114-5: 30.3 % of its shadow as change (round 1: 32.8 %).
+
+Round 3: why highway's shadow figure rose, and attached shadows by evidence
+----------------------------------------------------------------------------
+9. **Highway: the deep cast shadow below the learned umbra delimits the outline** (``bench_cdnet.py --analysis``
+   and a per-pixel breakdown before this round's changes: of the 77,084 true shadow pixels reported as change
+   over the whole sequence, 98.7 % came from the fills, and at stride 4 95 % of them had passed the *below-umbra*
+   test and 99.5 % lay outside the hull of the sure change alone, i.e. they were swept only because
+   ``occlusion="outline"`` makes below-umbra pixels part of the outline). With the clipped histogram the learned
+   umbra was 0.03, the depth of highway's cast shadows under the cars (those reported as change: green ratio
+   median 0.029), so they lay on the line and not in the outline; with finding 5's fix the umbra is 0.27-0.69,
+   the cast shadow falls below it, passes the below-umbra test (the umbra's colour, darker) and delimits the
+   outline. The shadow-side split then rarely gives it back: the dark cars' columns are shadow-like from roof
+   to bumper with no sure change in them (every other column in the pictures: the stripes), so the walk back
+   along the learned direction meets no change and returns nothing for those columns.
+10. **The texture evidence straddles** (finding 7, measured per swept pixel by its truth): on seed 18, of the
+   swept pixels that are truly shadow 1150 read "object" and 301 "cast"; of those truly object, 1328 "object"
+   and 165 "cast". A window restricted to the shadow-like pixels (the side of the boundary the pixel is on)
+   reads 222 / 286 and 184 / 261: the straddling was most of the false "object" readings, but the simulator's
+   ground is too weakly textured for the evidence to tell the two apart (85-90 % of swept pixels flat either
+   way); what it changes is the scene's share (:class:`~noise_shadow_ros.core.scene.attached.SweptShare`),
+   which on seed 18 rises from 0.15 to 0.56, so its flat swept pixels go back to the shadow.
+
+What was tried (choose half, rows as in the tables above; every variant with the learned error):
+
+| variant | F | shadow->change | both |
+|---|---|---|---|
+| round 2's default (hull + scene-share evidence) | 0.840 | 13.0 % | 10 |
+| region evidence (pooled texture, else contact with the scene), contact 0.3 / 0.5 / 0.7 | 0.797 / 0.815 / 0.835 | 10.4 / 12.0 / 13.2 % | 9 / 10 / 10 |
+| between fill instead of the hull (rows/columns), scene-share / no evidence / no enclosed fill | 0.798 / 0.798 / 0.796 | 6.7 / 7.3 / 6.7 % | 11 / 11 / 11 |
+| edge-aware object / cast / region 0.5 evidence | 0.782 / 0.839 / 0.814 | 6.3 / 13.6 / 10.3 % | 10 / 11 / 11 |
+| **edge-aware scene-share evidence** | **0.838** | 11.4 % | **12** |
+| edge-aware scene-share, side band 3 / 6 / 10 / 16 px | 0.837 / 0.838 / 0.839 / 0.839 | 11.6 / 11.7 / 11.7 / 11.8 % | 12 / 12 / 12 / 12 |
+
+The rule picks **edge-aware scene-share evidence** (12 of 16, against 10 for every earlier variant, the no-hull
+one included): it keeps the hull, so the default is the rule's pick again and round 1-2's departure is resolved
+-- the hull's sweep is now undone where the scene's own textured evidence says its swept pixels are mostly cast
+shadow, and kept where it says they are mostly the objects' (highway's share: 0.08, measured with the plain
+windows). The between fill (11 of 16, shadow->change 6.7 %) is not picked; on highway it would take F to 0.63
+(stride 4: the dark cars' faces reach the road, so nothing bounds them). The side band (for finding 9)
+does not matter on the choose half by bench_cdnet's criterion (no target flips, F within 0.002, shadow->change
+within 0.4 points of the band-free variant, which the rule would take by those 0.4 points); a setting that does
+not matter here was chosen on CDnet highway's first half by bench_cdnet's rule (the smallest shadow share with
+F above every peer there): at stride 1, band 0 / 6 / 10 / 16 px give first-half F 0.838 / 0.847 / 0.851 /
+0.856 with 18.9 / 14.8 / 14.0 / 13.6 %: 16 px. This tie-break was written after seeing both results (it is
+stated so that it can be judged). Cost at 640x480 (CDnet highway frames upscaled, 16-25k swept pixels, medians
+of interleaved runs, load 8 on 2 shared cores): the edge-aware windows add about 24 % to the evidence step
+(15.8 -> 19.6 ms at that load), the band's dilation 0.2-2 ms (one cv2.dilate of the frame).
+
+Report run (``python bench/bench_generalise.py --json``, 2 shared cores at load 5-8, 337 s): report half, ours
+0.794 / 14.6 % (round 2: 0.789 / 14.6 %), both targets on 7 of 16 (F above every peer on 14, shadow below every
+peer on 9); choose half 0.839 / 11.8 %, 12 of 16. The choose half's gain (10 -> 12) did not carry over to the
+report half: seed 15 (high sun, people: 47.8 % against 2.2 % without the hull) and seed 23 (sodium + filmic:
+97 %, off the line, as every peer) dominate its mean. Without the hull 0.693 / 6.4 %, 7 of 16; MOG2 / KNN /
+Cucchiara 0.594 / 34.0 %, 0.621 / 36.1 %, 0.542 / 35.7 %. CDnet highway (its own split): first half 0.855 /
+13.7 %, second half 0.875 / 16.0 %, whole **0.866 / 15.1 %** (round 2: 0.850 / 21.3 %); without the hull 0.593 /
+0.3 %; KNN 0.818 / 60.9 %. ISTD 114-5: 30.2 % of its shadow as change (round 2: 30.3 %).
 """
 from __future__ import annotations
 

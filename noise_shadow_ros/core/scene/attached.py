@@ -33,6 +33,18 @@ default (``mode="object"``) only those with *object* evidence stay change, every
 pixel test said shadow and nothing contradicts it, so the outline alone no longer decides; ``mode="cast"`` gives
 back only the pixels with *cast* evidence (on flat ground the outline then stands).
 
+**Edge-aware windows** (``edge_aware=True``, the pipeline's default since ``bench_generalise`` round 3): beside
+the object's boundary a 7x7 window holds the object's own pixels too, and a shadow pixel there reads as
+"object" (finding 10 of ``bench_generalise``). Each window then pools only the shadow-like pixels (those that
+passed the shadow test, swept or not): the side of the boundary the pixel is on, and one attenuation ``a``
+(the unchanged scene beyond the shadow's edge is left out as well). The window's means are the masked sums
+over the masked count (``(2 radius + 1)`` pixels at least, else no evidence).
+
+**Regions** (``mode="region"``, a candidate not chosen): per connected region of swept pixels, its textured
+pixels' evidence pooled (cast when more of them are cast than object, if at least ``min_textured`` of the region
+is textured), else its contact with the scene (:func:`swept_regions`: the share of its outer ring that is not
+the object's sure change) against ``min_contact``.
+
 Cost: the windows are computed only around the swept pixels (:func:`texture_correlation_at`: the boxes of their
 groups of 16-px tiles, each box-filtered on its own crop), to the same values as over the whole frame
 (:func:`texture_correlation`, kept as the reference): under 1 ms a frame at 640x480 on CDnet highway, where the
@@ -55,14 +67,17 @@ def _window_means(image: np.ndarray, reference: np.ndarray, k: int, mask: np.nda
     values as five separate calls). With ``mask`` (H, W) bool: over the window's pixels inside the mask only
     (edge-aware: a window beside an object's boundary sees only its own side), NaN where it holds fewer than
     ``k`` of them."""
-    stack = np.concatenate([image, reference, image * reference, image * image, reference * reference], axis=2)
     if mask is None:
+        stack = np.concatenate([image, reference, image * reference, image * image, reference * reference], axis=2)
         return cv2.boxFilter(stack, cv2.CV_32F, (k, k), normalize=True, borderType=cv2.BORDER_REFLECT)
     m = np.asarray(mask, np.float32)
-    sums = cv2.boxFilter(stack * m[..., None], cv2.CV_32F, (k, k), normalize=False, borderType=cv2.BORDER_REFLECT)
+    # the mask is 0/1: masking the two images first masks every product too
+    image, reference = image * m[..., None], reference * m[..., None]
+    stack = np.concatenate([image, reference, image * reference, image * image, reference * reference], axis=2)
+    sums = cv2.boxFilter(stack, cv2.CV_32F, (k, k), normalize=False, borderType=cv2.BORDER_REFLECT)
     count = cv2.boxFilter(m, cv2.CV_32F, (k, k), normalize=False, borderType=cv2.BORDER_REFLECT)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where((count >= k)[..., None], sums / np.maximum(count, 1.0)[..., None], np.nan)
+    count = np.where(count >= k, count, np.float32(np.nan))
+    return sums / count[..., None]
 
 
 def texture_correlation(image: np.ndarray, reference: np.ndarray, image_variance: np.ndarray,

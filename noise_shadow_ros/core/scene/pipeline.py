@@ -437,7 +437,9 @@ class VideoPipeline:
     gain_estimate : how that gain is estimated: "lit_mode" (:func:`~.background.lit_gain`, robust to a large cast
         shadow) or "median" (the median ratio, biased low by the shadowed share).
     enclosed_fraction : fill holes of the change mask enclosed by change up to this share of the image.
-    hull : shadow pixels inside the convex hull of a change blob become change (:func:`hull_fill`).
+    hull : shadow pixels inside the convex hull of a change blob become change (:func:`hull_fill`); "between":
+        only those bounded on both sides by the blob along their row or column
+        (:func:`~noise_shadow_ros.core.detect.steps.between_fill`, a candidate not chosen).
     hull_min_area : the smallest change blob (px) whose hull is filled.
     misalignment : estimate the camera's shake from the calibration frames (:func:`estimate_jitter`) and add its
         variance at edges to the change test.
@@ -445,12 +447,16 @@ class VideoPipeline:
         delimit the object's outline for the hull fill).
     shadow_side : learn the direction from objects to their cast shadows (:class:`~.geometry.ShadowDirection`)
         and give the far end of each shadow-like run swept in by the hull to the cast shadow
-        (:func:`~.geometry.shadow_side_split`).
+        (:func:`~.geometry.shadow_side_split`); ``side_band`` (16 px): the object's sure change behind a pixel
+        is looked for within that many px across the axis (a dark car's columns of shadow-like pixels only;
+        chosen on CDnet highway's first half, ``bench_generalise`` round 3).
     attached_evidence : the evidence step on the shadow-like pixels the hull sweeps in (:mod:`.attached`):
         "object" (only those that do not show the reference's texture stay change), "cast" (those that do are
         shadow again), "scene" (textured pixels by their evidence, flat ones as the scene's textured ones mostly
-        are: :class:`~.attached.SweptShare`), False (the hull alone decides); ``attached_radius``: its window's
-        half-width (px).
+        are: :class:`~.attached.SweptShare`), "region" (per connected swept region: its pooled texture
+        evidence, else its contact with the scene beyond the object, ``attached_contact``), False (the hull alone
+        decides); ``attached_radius``: its window's half-width (px); ``attached_edge_aware`` (default): each
+        window over the shadow-like pixels only, so that beside the object's boundary it does not straddle it.
     detector : "auto" (the project's Detector if importable, else :func:`classify_scene`), "detector" or "scene".
     method : the Detector's method when it is used.
     backend : "numba" (the compiled per-frame passes of :mod:`.kernels`), "numpy" (the reference
@@ -480,8 +486,8 @@ class VideoPipeline:
         attached_evidence: bool | str = "scene",
         attached_radius: int = 3,
         attached_contact: float = 0.5,
-        attached_edge_aware: bool = False,
-        side_band: int = 0,
+        attached_edge_aware: bool = True,
+        side_band: int = 16,
         detector: str = "scene",
         method: str = "noise_limited",
         shadow_options: dict | None = None,
