@@ -137,6 +137,17 @@ The global gain (``--gain-estimate``, session of 2026-12-15): the pipeline's def
 Here, where shadows are small, it changes little: first half 0.843 / 12.4 % (median: 0.842 / 12.6 %), second half
 0.860 / 15.7 % (0.861 / 16.0 %), whole 0.852 / 14.5 % (0.853 / 14.8 %); by the rule above (first half only) the
 lit mode is the choice. 39 fps.
+
+Issue #17 round 3 (``bench_generalise.py`` docstring, finding 9): after the umbra histogram stopped piling
+out-of-range values into its first bin (round 2) the learned umbra is 0.27-0.69 instead of 0.03, and highway's
+deep cast shadows under the cars fall below it: ``--analysis`` then read 77,084 shadow pixels as change (21.3 %),
+98.7 % of them swept by the fills, nearly all below-umbra pixels that ``occlusion="outline"`` makes part of the
+outline, in the dark cars' columns that hold no sure change (so the shadow-side walk back met none). With the
+side band (``VideoPipeline(side_band=16)``: the sure change behind a pixel looked for +-16 px across the axis)
+and the edge-aware evidence windows, ``python bench/bench_cdnet.py --analysis`` reads: first half 0.855 /
+13.7 %, second half 0.875 / 16.0 %, whole 0.866 / 15.1 % (P 0.938, R 0.805), 32 fps on 2 shared cores; of the
+54,718 shadow pixels still reported as change, 98.2 % are swept by the fills (92 % within 10 px of the object),
+1.7 % off the line; learned grey ratio 0.29 / 0.30 / 0.33.
 """
 from __future__ import annotations
 
