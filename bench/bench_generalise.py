@@ -200,7 +200,7 @@ does not matter on the choose half by bench_cdnet's criterion (no target flips, 
 within 0.4 points of the band-free variant, which the rule would take by those 0.4 points); a setting that does
 not matter here was chosen on CDnet highway's first half by bench_cdnet's rule (the smallest shadow share with
 F above every peer there): at stride 1, band 0 / 6 / 10 / 16 px give first-half F 0.838 / 0.847 / 0.851 /
-0.856 with 18.9 / 14.8 / 14.0 / 13.6 %: 16 px. This tie-break was written after seeing both results (it is
+0.856 with 18.9 / 14.8 / 14.0 / 13.6 %, and 24 / 32 px 0.858 / 0.861 with 14.0 / 14.5 %: 16 px. This tie-break was written after seeing both results (it is
 stated so that it can be judged). Cost at 640x480 (CDnet highway frames upscaled, 16-25k swept pixels, medians
 of interleaved runs, load 8 on 2 shared cores): the edge-aware windows add about 24 % to the evidence step
 (15.8 -> 19.6 ms at that load), the band's dilation 0.2-2 ms (one cv2.dilate of the frame).
