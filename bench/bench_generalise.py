@@ -201,9 +201,12 @@ within 0.4 points of the band-free variant, which the rule would take by those 0
 not matter here was chosen on CDnet highway's first half by bench_cdnet's rule (the smallest shadow share with
 F above every peer there): at stride 1, band 0 / 6 / 10 / 16 px give first-half F 0.838 / 0.847 / 0.851 /
 0.856 with 18.9 / 14.8 / 14.0 / 13.6 %, and 24 / 32 px 0.858 / 0.861 with 14.0 / 14.5 %: 16 px. This tie-break was written after seeing both results (it is
-stated so that it can be judged). Cost at 640x480 (CDnet highway frames upscaled, 16-25k swept pixels, medians
-of interleaved runs, load 8 on 2 shared cores): the edge-aware windows add about 24 % to the evidence step
-(15.8 -> 19.6 ms at that load), the band's dilation 0.2-2 ms (one cv2.dilate of the frame).
+stated so that it can be judged). Cost at 640x480 (2 shared cores, load 3-8, interleaved): the edge-aware
+windows add 17-24 % to the evidence step on CDnet highway frames upscaled to 640x480 (16-25k swept pixels;
+15.8 -> 19.6 ms and 30.8 -> 35.9 ms in two runs at that load: the masked sums over the swept pixels' boxes, the
+means at the swept pixels only); the band 0.25 ms (0.87 -> 1.12 ms for the side step, 200 interleaved repeats:
+one cv2.dilate on the candidates' box). The whole frame (``process``, same frames, the two configurations
+alternately): paired differences of 0.0 / 3.1 / 5.8 ms (medians of 100 frames, three runs) on 61-120 ms frames.
 
 Report run (``python bench/bench_generalise.py --json``, 2 shared cores at load 5-8, 337 s): report half, ours
 0.794 / 14.6 % (round 2: 0.789 / 14.6 %), both targets on 7 of 16 (F above every peer on 14, shadow below every

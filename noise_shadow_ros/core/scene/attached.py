@@ -70,12 +70,21 @@ def _window_means(image: np.ndarray, reference: np.ndarray, k: int, mask: np.nda
     if mask is None:
         stack = np.concatenate([image, reference, image * reference, image * image, reference * reference], axis=2)
         return cv2.boxFilter(stack, cv2.CV_32F, (k, k), normalize=True, borderType=cv2.BORDER_REFLECT)
+    sums, count = _masked_window_sums(image, reference, k, mask)
+    return _masked_means(sums, count, k)
+
+
+def _masked_window_sums(image, reference, k: int, mask) -> tuple[np.ndarray, np.ndarray]:
+    """The window sums (..., 15) over the masked pixels and their count (...)."""
     m = np.asarray(mask, np.float32)
     # the mask is 0/1: masking the two images first masks every product too
     image, reference = image * m[..., None], reference * m[..., None]
     stack = np.concatenate([image, reference, image * reference, image * image, reference * reference], axis=2)
     sums = cv2.boxFilter(stack, cv2.CV_32F, (k, k), normalize=False, borderType=cv2.BORDER_REFLECT)
-    count = cv2.boxFilter(m, cv2.CV_32F, (k, k), normalize=False, borderType=cv2.BORDER_REFLECT)
+    return sums, cv2.boxFilter(m, cv2.CV_32F, (k, k), normalize=False, borderType=cv2.BORDER_REFLECT)
+
+
+def _masked_means(sums: np.ndarray, count: np.ndarray, k: int) -> np.ndarray:
     count = np.where(count >= k, count, np.float32(np.nan))
     return sums / count[..., None]
 
@@ -151,11 +160,15 @@ def texture_correlation_at(image: np.ndarray, reference: np.ndarray, image_varia
     fy, fx = flat // w, flat % w
     for (y, x, bh, bw), (y0, y1, x0, x1) in _regions(flat, (h, w), int(radius)):
         im, rf = image[y0:y1, x0:x1], reference[y0:y1, x0:x1]
-        means = _window_means(im, rf, k, None if mask is None else mask[y0:y1, x0:x1])
         # the pixels of ``flat`` in this box
         inside = (fy >= y) & (fy < y + bh) & (fx >= x) & (fx < x + bw)
         iy, ix = fy[inside], fx[inside]
-        rho, snr2 = _correlation_from_means(means[iy - y0, ix - x0], image_variance[iy, ix])
+        if mask is None:
+            means = _window_means(im, rf, k, None)[iy - y0, ix - x0]
+        else:   # the sums over the crop, the means at its pixels of ``flat`` only
+            sums, count = _masked_window_sums(im, rf, k, mask[y0:y1, x0:x1])
+            means = _masked_means(sums[iy - y0, ix - x0], count[iy - y0, ix - x0], k)
+        rho, snr2 = _correlation_from_means(means, image_variance[iy, ix])
         rho_map[flat[inside]] = rho
         snr_map[flat[inside]] = snr2
     return rho_map[flat], snr_map[flat]

@@ -180,10 +180,21 @@ def shadow_side_split(candidates: np.ndarray, change: np.ndarray, axis: tuple[in
     the cast shadow below the car -- is found, where without the band the walk back met no change and nothing
     was returned (``bench_cdnet.py --analysis``, round 3)."""
     if band > 0 and axis is not None:
-        candidates = np.asarray(candidates, bool)
-        across = (1, 2 * int(band) + 1) if axis[0] != 0 else (2 * int(band) + 1, 1)   # (rows, cols) of the kernel
-        near = cv2.dilate(np.asarray(change, np.uint8), np.ones(across, np.uint8)).astype(bool) & candidates
-        candidates, change = candidates & ~near, np.asarray(change, bool) | near
+        candidates, change = np.asarray(candidates, bool), np.asarray(change, bool)
+        rows = np.flatnonzero(candidates.any(axis=1))
+        if rows.size:
+            # dilated on the candidates' box only (grown by the band: change beyond it reaches no candidate)
+            cols = np.flatnonzero(candidates[rows[0]:rows[-1] + 1].any(axis=0))
+            b = int(band)
+            gy, gx = (0, b) if axis[0] != 0 else (b, 0)
+            h, w = candidates.shape
+            y0, y1 = max(0, rows[0] - gy), min(h, rows[-1] + 1 + gy)
+            x0, x1 = max(0, cols[0] - gx), min(w, cols[-1] + 1 + gx)
+            across = (1, 2 * b + 1) if axis[0] != 0 else (2 * b + 1, 1)   # (rows, cols) of the kernel
+            near = np.zeros_like(candidates)
+            near[y0:y1, x0:x1] = cv2.dilate(change[y0:y1, x0:x1].astype(np.uint8),
+                                            np.ones(across, np.uint8)).astype(bool) & candidates[y0:y1, x0:x1]
+            candidates, change = candidates & ~near, change | near
     if backend == "numba":
         from .kernels import shadow_side_split as compiled
 
