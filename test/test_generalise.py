@@ -371,3 +371,36 @@ def test_swept_regions_contact_is_the_share_of_the_ring_on_the_scene():
     ring = ndimage.binary_dilation(swept & (labels == below), np.ones((3, 3))) & ~swept
     assert contact[below] == pytest.approx(np.count_nonzero(ring & ~change) / np.count_nonzero(ring))
     assert 0.5 < contact[below] < 1.0
+
+
+def test_pipeline_options_of_round_3_are_checked():
+    from noise_shadow_ros.core.scene.pipeline import VideoPipeline
+
+    pipe = VideoPipeline(transfer="srgb")
+    assert pipe.attached_edge_aware is True and pipe.side_band == 16 and pipe.hull is True     # the defaults
+    assert VideoPipeline(transfer="srgb", hull="between").hull == "between"
+    with pytest.raises(ValueError, match="hull"):
+        VideoPipeline(transfer="srgb", hull="convex")
+    with pytest.raises(ValueError, match="attached_evidence"):
+        VideoPipeline(transfer="srgb", attached_evidence="texture")
+    change = np.ones((8, 8), bool)
+    img = np.ones((8, 8, 3), np.float32)
+    with pytest.raises(ValueError, match="sure change"):
+        attached_shadow_step(change, change, img, img, img, mode="region")
+
+
+def test_region_mode_gives_back_a_flat_swept_region_on_the_scene_and_keeps_one_inside_the_object():
+    """On flat ground (no texture evidence) the region test decides by contact: a swept strip below the object,
+    on the scene, is shadow again; a swept patch enclosed by the object's sure change stays change."""
+    sure = np.zeros((30, 30), bool)
+    sure[2:14, 5:25] = True
+    swept = np.zeros_like(sure)
+    swept[6:9, 10:15] = True                     # inside the object
+    swept[14:18, 5:25] = True                    # below it, on the scene
+    sure &= ~swept
+    change = sure | swept
+    flat = np.full((30, 30, 3), 100.0, np.float32)
+    out = attached_shadow_step(change, swept, flat * 0.5, flat, np.ones_like(flat), mode="region", sure=sure)
+    assert out[6:9, 10:15].all()
+    assert not out[14:18, 5:25].any()
+    assert np.array_equal(out & ~swept, sure)
