@@ -34,7 +34,7 @@ RELIABLE = [{"reliability": "reliable", "durability": "volatile", "depth": 10}]
 
 @pytest.fixture
 def ros():
-    harness = RosHarness(single_threaded=True)  # as the console scripts run the nodes (runner.py)
+    harness = RosHarness()
     yield harness
     harness.close()
 

@@ -27,12 +27,12 @@ from noise_shadow_ros.ros.lifecycle_base import OK, WARN, LifecycleBase
 class RosHarness:
     """A context, an executor spinning in a thread, a client node, and helpers to call services."""
 
-    def __init__(self, single_threaded: bool = False):
+    def __init__(self, single_threaded: bool = True):
         self.context = Context()
         rclpy.init(context=self.context)
-        # single_threaded: the executor the console scripts run (runner.py). rclpy's MultiThreadedExecutor
-        # spins its wait loop busily (ros2/rclpy#1452), which starves other Python threads of the GIL:
-        # the bag player's thread woke up to 0.3 s late under it on a quiet machine
+        # single_threaded (the default): the executor the console scripts run (runner.py). rclpy's
+        # MultiThreadedExecutor spins its wait loop busily (ros2/rclpy#1452), which starves other Python threads
+        # of the GIL: the bag player's thread woke up to 0.3 s late under it on a quiet machine
         self.executor = (SingleThreadedExecutor(context=self.context) if single_threaded
                          else MultiThreadedExecutor(num_threads=3, context=self.context))
         self.nodes: list = []
