@@ -541,6 +541,11 @@ class VideoPipeline:
                                                    **{"amortise": True, "max_pixels": NOISE_PIXELS,
                                                       **(noise_options or {})})
         self.shadow = SceneShadowModel(max_value=self.max_value, **(shadow_options or {}))
+        self.shadow.backend = self.backend   # "numba": its compiled learning and estimate (.shadow_kernels)
+        if self.backend == "numba":
+            from . import shadow_kernels
+
+            shadow_kernels.warm_up()
         self.background = SelfUpdatingBackground(rate=max(self.background_rate, 1e-9), initial_frames=1,
                                                  backend=self.backend)
         self._noise: TabulatedNoise | None = None

@@ -93,8 +93,12 @@ class LinearRatioPrior:
         self.error = np.sqrt(np.mean(residual**2, axis=0))
 
     def ratio(self, lit_rgb: np.ndarray) -> np.ndarray:
+        """``clip(M P(1) / P(1), 0.01, 1)`` per channel. ``M P(1)`` is written out column by column (not a BLAS
+        product, whose fused multiply-adds give a colour a value that depends on the CPU's kernel): the compiled
+        look-up (:mod:`.shadow_kernels`) makes the same operations in the same order."""
         lit_rgb = np.asarray(lit_rgb, dtype=float)
-        ambient = lit_rgb @ self.matrix.T
+        m = self.matrix
+        ambient = lit_rgb[..., 0:1] * m[:, 0] + lit_rgb[..., 1:2] * m[:, 1] + lit_rgb[..., 2:3] * m[:, 2]
         return np.clip(ambient / np.maximum(lit_rgb, _EPS), 0.01, 1.0)
 
 
@@ -264,7 +268,9 @@ class SceneShadowModel:
         self._prior_k = self._prior_log[:, [0, 2]] / np.minimum(self._prior_log[:, 1:2], -1e-3)
         self.updates = 0
         self.last_candidates = 0
-        self._cache = None
+        self._cache = None       # the estimate (_estimate), while no histogram has changed
+        self._g_cache = None     # its umbra part (_estimate_umbra), while the umbra's histogram has not changed
+        self.backend = "numpy"   # "numba": the compiled learning, estimate and look-up of .shadow_kernels
 
     # -- binning -----------------------------------------------------------------------------------------------
     def _bin_of(self, lit_rgb: np.ndarray) -> np.ndarray:
@@ -351,23 +357,26 @@ class SceneShadowModel:
         self._hist_kr[...] = state["shadow_hist_kr"]
         self._hist_kb[...] = state["shadow_hist_kb"]
         self.updates = int(state["shadow_updates"])
-        self._cache = None
+        self._cache = self._g_cache = None
 
     def update(self, image: np.ndarray, background: np.ndarray, noise=None, mask: np.ndarray | None = None,
                sigmas: tuple | None = None) -> int:
         """Learn from one frame against the shadow-free ``background`` (both linear RGB). Returns the number of
-        candidates used. ``sigmas``: as for :meth:`candidates`."""
+        candidates used. ``sigmas``: as for :meth:`candidates`. With ``backend="numba"`` (and a tabulated noise
+        model or none, its sigmas not given) the compiled learning of :mod:`.shadow_kernels`: the same state."""
+        if self._compiled_update(noise, sigmas):
+            return self._update_compiled(image, background, noise, mask)
         ok, log_ratio = self.candidates(image, background, noise, mask, sigmas)
         keep = 1.0 - self.forgetting
         for h in (self._hist_g, self._hist_kr, self._hist_kb):
             h *= keep
+        self._cache = self._g_cache = None
         index = np.flatnonzero(ok.ravel())
         if index.size > self.max_samples:
             index = self._rng.choice(index, self.max_samples, replace=False)
         self.last_candidates = int(index.size)
         self.updates += 1
         if index.size == 0:
-            self._cache = None
             return 0
         bg = np.asarray(background, dtype=np.float32).reshape(-1, 3)[index]
         lr = log_ratio.reshape(-1, 3)[index].astype(np.float64)
@@ -389,9 +398,9 @@ class SceneShadowModel:
         add(self._hist_g, self._g_edges, b, lr[:, 1] - self._prior_log[b, 1], inside_only=self.umbra == "mode")
         if self.umbra == "mode":
             # the colour is voted for by the candidates near the umbra of their bin, this frame included (the
-            # first frame with a shadow already finds its peak; the prior's guess never attracts the votes)
-            self._cache = None
-            umbra_log = self._estimate()[0][b, 1]
+            # first frame with a shadow already finds its peak; the prior's guess never attracts the votes):
+            # the umbra part of the estimate only, kept for the whole estimate (the colour's votes leave it)
+            umbra_log = self._estimate_umbra()[2][b]
             deep = np.abs(lr[:, 1] - umbra_log) <= self.mode_window
         else:
             deep = lr[:, 1] <= np.log(self.deep)
@@ -402,6 +411,60 @@ class SceneShadowModel:
             add(self._hist_kb, self._k_edges, bd, lr[deep, 2] / g - self._prior_k[bd, 1])
         self._cache = None
         return int(index.size)
+
+    def _compiled_update(self, noise, sigmas) -> bool:
+        if self.backend != "numba":
+            return False
+        if sigmas is not None and any(s is not None for s in sigmas):
+            return False
+        return noise is None or (hasattr(noise, "table") and hasattr(noise, "_scale"))
+
+    def _update_compiled(self, image, background, noise, mask) -> int:
+        """:meth:`update` by :mod:`.shadow_kernels`: the candidates' elementwise tests and the quotients gathered
+        in one pass over the mask, their float32 logs by numpy (its values), the chroma test and the counts
+        compiled; nothing full-frame is allocated."""
+        from . import shadow_kernels as sk
+
+        image = np.asarray(image, dtype=np.float32)
+        background = np.asarray(background, dtype=np.float32)
+        if image.shape != background.shape or image.ndim != 3 or image.shape[2] != 3:
+            raise ValueError(f"image {image.shape} and background {background.shape} must both be (H, W, 3)")
+        if mask is not None and np.shape(mask) != image.shape[:2]:
+            raise ValueError(f"mask {np.shape(mask)} must be the image's {image.shape[:2]}")
+        index, quotient = sk.gather_rows(image, background, mask, self.max_value, noise, self.margin_sigma, _EPS)
+        logs = np.log(quotient)                    # numpy's float32 log, as the reference's
+        bg_rows = background.reshape(-1, 3)[index]
+        if index.size:
+            log_ratio, _, _ = self._estimate()
+            votes = float(self._hist_kr.sum())
+            tolerance = self.chroma_tolerance + self.chroma_tolerance_unlearned * self.borrow / (self.borrow + votes)
+            good = sk.select_candidates(logs, bg_rows, np.log(self.darkest), np.log(self.lightest),
+                                        self.prior.matrix, log_ratio - self._prior_log, self.grid, self.extent,
+                                        _EPS, tolerance, self.chroma_tolerance_depth)
+            index, logs = index[good], logs[good]
+        if index.size > self.max_samples:
+            chosen = self._rng.choice(index, self.max_samples, replace=False)
+            at = np.searchsorted(index, chosen)    # ``index`` ascending: the chosen rows, in the chosen order
+            index, logs = chosen, logs[at]
+        self.last_candidates = int(index.size)
+        self.updates += 1
+        scratch = self._scratch()
+        keep = 1.0 - self.forgetting
+        bins = sk.accumulate_umbra(self, keep, logs[:, :3], logs[:, 3:], scratch)
+        self._cache = self._g_cache = None
+        if index.size == 0:
+            return 0
+        umbra_log = self._estimate_umbra()[2] if self.umbra == "mode" else None
+        sk.accumulate_colour(self, logs[:, :3], bins, umbra_log, scratch)
+        self._cache = None
+        return int(index.size)
+
+    def _scratch(self):
+        """Per-cell counts (zero between updates) and the list of touched cells, for the compiled counts."""
+        size = self._hist_g.size
+        if getattr(self, "_counts", None) is None or self._counts[0].size != size:
+            self._counts = (np.zeros(size, np.int64), np.empty(size, np.int64))
+        return self._counts
 
     # -- the estimate ------------------------------------------------------------------------------------------
     @staticmethod
@@ -426,16 +489,23 @@ class SceneShadowModel:
 
         sigma = max(self.mode_smoothing / width, 0.5)
         hist = np.asarray(hist, float)
-        # a difference of Gaussians: the umbra is a narrow peak; a penumbra's ramp (uniform in n, so a density
-        # growing towards 1 in log ratio) and the broad spread of dark objects are taken off by the wider one
-        smooth = (gaussian_filter1d(hist, sigma, axis=1, mode="constant")
-                  - gaussian_filter1d(hist, 4.0 * sigma, axis=1, mode="constant"))
         # not within three smoothing widths of the ``lightest`` cut: there the noise of unchanged pixels, cut
         # off by the window, makes a cliff (a peak of the difference) that is no umbra
         prior_g = self._prior_log[:, 1] if hist.shape[0] == self._prior_log.shape[0] else \
             np.full(hist.shape[0], float(np.mean(self._prior_log[:, 1])))
         upper = np.log(self.lightest) - prior_g - 3.0 * self.mode_smoothing
         centres = 0.5 * (edges[:-1] + edges[1:])
+        if self.backend == "numba":
+            from .shadow_kernels import gaussian_weights, mode_rows
+
+            key = (sigma, hist.shape[1])
+            if getattr(self, "_dog", (None,))[0] != key:
+                self._dog = (key, gaussian_weights(sigma), gaussian_weights(4.0 * sigma))
+            return mode_rows(hist, self._dog[1], self._dog[2], centres, upper, edges[0], width)
+        # a difference of Gaussians: the umbra is a narrow peak; a penumbra's ramp (uniform in n, so a density
+        # growing towards 1 in log ratio) and the broad spread of dark objects are taken off by the wider one
+        smooth = (gaussian_filter1d(hist, sigma, axis=1, mode="constant")
+                  - gaussian_filter1d(hist, 4.0 * sigma, axis=1, mode="constant"))
         inside = centres[None, :] <= upper[:, None]
         smooth = np.where(inside, smooth, -np.inf)
         k = np.argmax(smooth, axis=1)
@@ -451,9 +521,16 @@ class SceneShadowModel:
         total = hist.sum(axis=1)
         return np.where(total > 0, value, 0.0), total
 
+    def _quantile_rows(self, hist: np.ndarray, edges: np.ndarray, q: float) -> tuple[np.ndarray, np.ndarray]:
+        if self.backend == "numba":
+            from .shadow_kernels import quantile_rows
+
+            return quantile_rows(hist, edges, q, _EPS)
+        return self._quantile(hist, edges, q)
+
     def _shrunk(self, hist: np.ndarray, edges: np.ndarray, q: float,
                 mode: bool = False) -> tuple[np.ndarray, np.ndarray]:
-        stat = self._mode if mode else self._quantile
+        stat = self._mode if mode else self._quantile_rows
         local, w = stat(hist, edges, q)
         pooled, wp = stat(hist.sum(axis=0, keepdims=True), edges, q)
         pooled = pooled[0] * wp[0] / (wp[0] + self.borrow)
@@ -466,6 +543,10 @@ class SceneShadowModel:
         centres = 0.5 * (edges[:-1] + edges[1:])
 
         def rms(h, c):
+            if self.backend == "numba":
+                from .shadow_kernels import rms_rows
+
+                return rms_rows(h, centres, c, self.mode_window, dark_side, _EPS)
             d = centres[None, :] - c[:, None]
             near = (np.abs(d) <= self.mode_window) & ((d <= 0) if dark_side else True)
             w = np.where(near, h, 0.0)
@@ -479,15 +560,24 @@ class SceneShadowModel:
         shrink = w / (w + self.borrow)
         return shrink * local + (1.0 - shrink) * pooled[0] * wp[0] / (wp[0] + self.borrow)
 
+    def _estimate_umbra(self):
+        """The umbra part of the estimate, ``(dg, n_g, log_g)``: the learned offset of the green log ratio per bin,
+        its weight and the umbra's green log ratio (clipped to ``[log min_ratio, log lightest]``); kept until the
+        umbra's histogram changes (the colour's votes in :meth:`update` need it, and leave it as it is)."""
+        if self._g_cache is None:
+            dg, n_g = self._shrunk(self._hist_g, self._g_edges, self.depth_quantile, mode=self.umbra == "mode")
+            log_g = np.minimum(self._prior_log[:, 1] + dg, np.log(self.lightest))
+            if self.min_ratio is not None:
+                log_g = np.maximum(log_g, np.log(self.min_ratio))
+            self._g_cache = (dg, n_g, log_g)
+        return self._g_cache
+
     def _estimate(self):
         if self._cache is not None:
             return self._cache
-        dg, n_g = self._shrunk(self._hist_g, self._g_edges, self.depth_quantile, mode=self.umbra == "mode")
+        dg, n_g, log_g = self._estimate_umbra()
         dkr, n_r = self._shrunk(self._hist_kr, self._k_edges, 0.5)
         dkb, n_b = self._shrunk(self._hist_kb, self._k_edges, 0.5)
-        log_g = np.minimum(self._prior_log[:, 1] + dg, np.log(self.lightest))
-        if self.min_ratio is not None:
-            log_g = np.maximum(log_g, np.log(self.min_ratio))
         k_r = np.maximum(self._prior_k[:, 0] + dkr, 0.05)
         k_b = np.maximum(self._prior_k[:, 1] + dkb, 0.05)
         log_ratio = np.stack([k_r * log_g, log_g, k_b * log_g], axis=1)
@@ -532,6 +622,11 @@ class SceneShadowModel:
         dependence (evaluated at the colour itself) plus the learned offset of its chromaticity bin."""
         lit_rgb = np.asarray(lit_rgb, dtype=np.float64)
         log_ratio, _, _ = self._estimate()
+        if self.backend == "numba" and lit_rgb.ndim >= 1 and lit_rgb.shape[-1] == 3:
+            from .shadow_kernels import shadow_ratio_rows
+
+            return shadow_ratio_rows(lit_rgb, self.prior.matrix, log_ratio - self._prior_log, self.grid,
+                                     self.extent, _EPS)
         offset = self._lookup(lit_rgb, log_ratio - self._prior_log)
         return np.clip(self.prior.ratio(lit_rgb) * np.exp(offset), 0.01, 1.0)
 
