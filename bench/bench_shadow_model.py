@@ -20,8 +20,8 @@ Stages (exclusive times, ms per frame, medians over the timed frames):
 * ``estimate_rest`` -- the rest of the estimate (the colour's quantiles, the spreads, the error), made at the
   first look-up after an update;
 * ``lookup`` -- ``shadow_ratio`` and ``shadow_ratio_error`` at the changed pixels (the shadow test's lines);
-* ``direction`` -- :class:`~noise_shadow_ros.core.scene.geometry.ShadowDirection`'s update (its region sums are
-  compiled with the pipeline's backend in both runs);
+* ``direction`` -- :class:`~noise_shadow_ros.core.scene.geometry.ShadowDirection`'s update (from the labels;
+  compiled with the pipeline's backend, numba, in both runs);
 * ``total`` -- their sum per frame (median of the sums).
 
 Single thread (as ``bench_scene_speed``). The machine may be shared: the figures are medians and both runs share
@@ -128,6 +128,7 @@ def main(argv=None) -> int:
     for name, stage in _WRAPPED.items():
         timer.wrap(SceneShadowModel, name, stage)
     timer.wrap(ShadowDirection, "update", "direction")
+    timer.wrap(ShadowDirection, "update_labels", "direction")
     pipes = {}
     for backend in ("numpy", "numba"):
         pipe = VideoPipeline(transfer="srgb", backend="numba")

@@ -171,3 +171,33 @@ def test_a_restored_compiled_model_continues_as_the_uninterrupted_one(video):
         _same_state(run, resumed["numpy"], "resumed (numpy)")
     with pytest.raises(ValueError, match="grid differs"):
         _model("numba", grid=6).restore_state(saved)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_direction_from_labels_is_the_reference(seed):
+    """ShadowDirection.update_labels (compiled: the region sums read from the two comparisons' uint8 views) adds
+    what update(labels == change, labels == shadow) of the reference adds."""
+    import cv2
+
+    from noise_shadow_ros.core.scene.geometry import ShadowDirection
+    from noise_shadow_ros.core.scene.pipeline import LABEL_UNKNOWN
+
+    rng = np.random.default_rng(seed)
+    shape = (int(rng.integers(8, 90)), int(rng.integers(8, 120)))
+    directions = {b: ShadowDirection(backend=b) for b in ("numpy", "numba")}
+    for frame in range(4):
+        labels = np.zeros(shape, np.uint8)
+        seeds = rng.random(shape) < rng.uniform(0.002, 0.05)
+        change = cv2.dilate(seeds.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
+        shadow = np.roll(change, (int(rng.integers(1, 5)), int(rng.integers(-3, 3))), axis=(0, 1)) & ~change
+        labels[shadow] = LABEL_SHADOW
+        labels[change] = LABEL_CHANGE
+        labels[rng.random(shape) < 0.01] = LABEL_UNKNOWN          # neither: left out of both masks
+        if frame == 3:
+            labels[:] = 0                                          # nothing labelled
+        directions["numba"].update_labels(labels, LABEL_CHANGE, LABEL_SHADOW)
+        directions["numpy"].update(labels == LABEL_CHANGE, labels == LABEL_SHADOW)
+        a, b = directions["numpy"].state_arrays(), directions["numba"].state_arrays()
+        for name in a:
+            np.testing.assert_array_equal(b[name], a[name], err_msg=f"{name} after frame {frame}")
+    assert directions["numpy"]._weight > 0                    # regions voted

@@ -24,7 +24,10 @@ __all__ = ["ShadowDirection", "shadow_offsets", "run_lengths", "shadow_side_spli
 _AXES = {(1, 0): "down", (-1, 0): "up", (0, 1): "right", (0, -1): "left"}
 
 
-def shadow_offsets(change: np.ndarray, shadow: np.ndarray, min_area: int = 30,
+_MIN_AREA = 30   # the change pixels a region needs to vote for the direction
+
+
+def shadow_offsets(change: np.ndarray, shadow: np.ndarray, min_area: int = _MIN_AREA,
                    backend: str = "numpy") -> tuple[np.ndarray, float]:
     """Sum over the regions of ``change | shadow`` (8-connected) that hold at least ``min_area`` change pixels
     and some shadow pixels of ``(centroid(shadow) - centroid(change)) * min(n_change, n_shadow)`` as
@@ -35,26 +38,26 @@ def shadow_offsets(change: np.ndarray, shadow: np.ndarray, min_area: int = 30,
     if backend == "numba":
         from .kernels import offset_sums
 
-        sums = offset_sums(change, shadow)
-        if sums.shape[0] == 0:
-            return np.zeros(2), 0.0
-        cc, cy, cx, sc, sy, sx = sums.T
-        ok = (cc >= min_area) & (sc > 0)
-    else:
-        n, lab = cv2.connectedComponents((change | shadow).astype(np.uint8), connectivity=8)
-        if n <= 1:
-            return np.zeros(2), 0.0
-        ys, xs = np.indices(change.shape)
-        out = []
-        for m in (change, shadow):
-            lm = lab[m]
-            cnt = np.bincount(lm, minlength=n).astype(float)
-            sy = np.bincount(lm, weights=ys[m], minlength=n)
-            sx = np.bincount(lm, weights=xs[m], minlength=n)
-            out.append((cnt, sy, sx))
-        (cc, cy, cx), (sc, sy, sx) = out
-        ok = (cc >= min_area) & (sc > 0)
-        ok[0] = False
+        return _offsets_of_sums(offset_sums(change, shadow), min_area)
+    n, lab = cv2.connectedComponents((change | shadow).astype(np.uint8), connectivity=8)
+    if n <= 1:
+        return np.zeros(2), 0.0
+    ys, xs = np.indices(change.shape)
+    columns = []
+    for m in (change, shadow):
+        lm = lab[m]
+        columns += [np.bincount(lm, minlength=n).astype(float), np.bincount(lm, weights=ys[m], minlength=n),
+                    np.bincount(lm, weights=xs[m], minlength=n)]
+    return _offsets_of_sums(np.stack(columns, axis=1)[1:], min_area)   # label 0: the background
+
+
+def _offsets_of_sums(sums: np.ndarray, min_area: int) -> tuple[np.ndarray, float]:
+    """:func:`shadow_offsets` from the per-region sums (regions, 6) ``(n_change, sum y, sum x, n_shadow, sum y,
+    sum x)``, the background left out (:func:`~.kernels.offset_sums`' layout)."""
+    if sums.shape[0] == 0:
+        return np.zeros(2), 0.0
+    cc, cy, cx, sc, sy, sx = sums.T
+    ok = (cc >= min_area) & (sc > 0)
     if not np.any(ok):
         return np.zeros(2), 0.0
     w = np.minimum(cc[ok], sc[ok])
@@ -96,8 +99,24 @@ class ShadowDirection:
         self._weight = float(state["direction_weight"])
         self._frames = float(state["direction_frames"])
 
+    def update_labels(self, labels: np.ndarray, change_value: int, shadow_value: int) -> None:
+        """:meth:`update` with ``labels == change_value`` and ``labels == shadow_value``. With the numba backend the
+        region sums (:func:`~.kernels.offset_sums`) read the two comparisons as they are (uint8 views of them; the
+        labels are exclusive, so the shadow mask is already without the change): no conversions, the same sums."""
+        if change_value == shadow_value:
+            raise ValueError(f"change and shadow labels must differ, both are {change_value!r}")
+        change, shadow = labels == change_value, labels == shadow_value
+        if self.backend != "numba":
+            self.update(change, shadow)
+            return
+        from .kernels import offset_sums
+
+        self._add(*_offsets_of_sums(offset_sums(change.view(np.uint8), shadow.view(np.uint8)), _MIN_AREA))
+
     def update(self, change: np.ndarray, shadow: np.ndarray) -> None:
-        offset, weight = shadow_offsets(change, shadow, backend=self.backend)
+        self._add(*shadow_offsets(change, shadow, backend=self.backend))
+
+    def _add(self, offset: np.ndarray, weight: float) -> None:
         keep = 1.0 - self.forgetting
         self._sum *= keep
         self._sum2 *= keep

@@ -721,7 +721,7 @@ class VideoPipeline:
             if roi is not None:
                 labels[~roi] = LABEL_UNCHANGED                 # outside: never change or shadow
             if self.shadow_side:
-                self.shadow_direction.update(labels == LABEL_CHANGE, labels == LABEL_SHADOW)
+                self.shadow_direction.update_labels(labels, LABEL_CHANGE, LABEL_SHADOW)
             self.stats.detector = "classify_scene"
             if self.last_details is not None:
                 self.last_details.update(linear=linear, reference=reference.copy())
