@@ -496,12 +496,9 @@ class SceneShadowModel:
         upper = np.log(self.lightest) - prior_g - 3.0 * self.mode_smoothing
         centres = 0.5 * (edges[:-1] + edges[1:])
         if self.backend == "numba":
-            from .shadow_kernels import gaussian_weights, mode_rows
+            from .shadow_kernels import mode_rows
 
-            key = (sigma, hist.shape[1])
-            if getattr(self, "_dog", (None,))[0] != key:
-                self._dog = (key, gaussian_weights(sigma), gaussian_weights(4.0 * sigma))
-            return mode_rows(hist, self._dog[1], self._dog[2], centres, upper, edges[0], width)
+            return mode_rows(hist, *self._dog_weights(sigma, hist.shape[1]), centres, upper, edges[0], width)
         # a difference of Gaussians: the umbra is a narrow peak; a penumbra's ramp (uniform in n, so a density
         # growing towards 1 in log ratio) and the broad spread of dark objects are taken off by the wider one
         smooth = (gaussian_filter1d(hist, sigma, axis=1, mode="constant")
@@ -528,8 +525,29 @@ class SceneShadowModel:
             return quantile_rows(hist, edges, q, _EPS)
         return self._quantile(hist, edges, q)
 
+    def _dog_weights(self, sigma: float, bins: int):
+        """The compiled mode's two Gaussians' weights (scipy's), kept per smoothing."""
+        key = (sigma, bins)
+        if getattr(self, "_dog", (None,))[0] != key:
+            from .shadow_kernels import gaussian_weights
+
+            self._dog = (key, gaussian_weights(sigma), gaussian_weights(4.0 * sigma))
+        return self._dog[1], self._dog[2]
+
     def _shrunk(self, hist: np.ndarray, edges: np.ndarray, q: float,
                 mode: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        if self.backend == "numba":
+            from . import shadow_kernels as sk
+
+            if not mode:
+                return sk.shrunk_quantile(hist, edges, q, _EPS, self.borrow)
+            width = edges[1] - edges[0]
+            sigma = max(self.mode_smoothing / width, 0.5)
+            narrow, wide = self._dog_weights(sigma, hist.shape[1])
+            return sk.shrunk_mode(hist, narrow, wide, 0.5 * (edges[:-1] + edges[1:]),
+                                  np.log(self.lightest) - self._prior_log[:, 1] - 3.0 * self.mode_smoothing,
+                                  np.log(self.lightest) - float(np.mean(self._prior_log[:, 1]))
+                                  - 3.0 * self.mode_smoothing, edges[0], width, self.borrow)
         stat = self._mode if mode else self._quantile_rows
         local, w = stat(hist, edges, q)
         pooled, wp = stat(hist.sum(axis=0, keepdims=True), edges, q)
@@ -541,12 +559,12 @@ class SceneShadowModel:
         """Per bin: the RMS distance from ``centre`` of the histogram's mass within ``mode_window`` of it (below
         it only, with ``dark_side``), shrunk towards the pooled value as the estimates are (``borrow``)."""
         centres = 0.5 * (edges[:-1] + edges[1:])
+        if self.backend == "numba":
+            from .shadow_kernels import spread
+
+            return spread(hist, centres, centre, self.mode_window, dark_side, _EPS, self.borrow)
 
         def rms(h, c):
-            if self.backend == "numba":
-                from .shadow_kernels import rms_rows
-
-                return rms_rows(h, centres, c, self.mode_window, dark_side, _EPS)
             d = centres[None, :] - c[:, None]
             near = (np.abs(d) <= self.mode_window) & ((d <= 0) if dark_side else True)
             w = np.where(near, h, 0.0)

@@ -28,7 +28,9 @@ Kernels:
 * :func:`accumulate_umbra`, :func:`accumulate_colour` -- the decay and the histogram counts (binning, the
   ``searchsorted`` of the offsets, counted per bin and added once, as ``np.bincount`` adds them);
 * :func:`mode_rows`, :func:`quantile_rows`, :func:`rms_rows` -- the per-row statistics of the estimate (the
-  difference-of-Gaussians peak with its parabola, the linear-within-bin quantile, the RMS spread near a centre);
+  difference-of-Gaussians peak with its parabola, the linear-within-bin quantile, the RMS spread near a centre),
+  and :func:`shrunk_mode`, :func:`shrunk_quantile`, :func:`spread` -- each with its pooled row and the shrinking
+  towards it, one call per histogram (the estimate's combination of them stays numpy's, shared);
 * :func:`shadow_ratio_rows` -- :meth:`~.scene_shadow.SceneShadowModel.shadow_ratio`: the prior's ratio (its map
   written out per column), times ``exp`` of the bilinearly interpolated learned offset, clipped.
 
@@ -44,7 +46,7 @@ import numpy as np
 from noise_shadow_ros.core.detect.kernels import AVAILABLE, _jit
 
 __all__ = ["AVAILABLE", "gather_rows", "select_candidates", "accumulate_umbra", "accumulate_colour", "mode_rows",
-           "quantile_rows", "rms_rows", "shadow_ratio_rows", "gaussian_weights", "warm_up"]
+           "quantile_rows", "rms_rows", "shrunk_quantile", "shrunk_mode", "spread", "shadow_ratio_rows", "gaussian_weights", "warm_up"]
 
 
 # ------------------------------------------------------------------------------------------ numpy's arithmetic
@@ -280,6 +282,97 @@ def rms_rows(hist, centres, centre, window, dark_side, eps):
     return out, total
 
 
+@_jit
+def _column_sums(hist):
+    """``hist.sum(axis=0, keepdims=True)``: numpy adds the rows in order."""
+    out = np.zeros((1, hist.shape[1]))
+    for i in range(hist.shape[0]):
+        for j in range(hist.shape[1]):
+            out[0, j] += hist[i, j]
+    return out
+
+
+@_jit
+def _shrink(local, w, pooled, wp, borrow, value, weight):
+    """:meth:`~.scene_shadow.SceneShadowModel._shrunk`'s combination: each row shrunk towards the pooled value
+    (itself shrunk towards 0, the prior) by ``w / (w + borrow)``, and the weight behind it."""
+    p = pooled * wp / (wp + borrow)
+    extra = borrow * wp / (wp + borrow)
+    for i in range(local.shape[0]):
+        shrink = w[i] / (w[i] + borrow)
+        value[i] = shrink * local[i] + (1.0 - shrink) * p
+        weight[i] = w[i] + extra
+
+
+@_jit
+def _shrunk_quantile_kernel(hist, edges, q, eps, borrow, value, weight):
+    nb = hist.shape[0]
+    local, w = np.empty(nb), np.empty(nb)
+    _quantile_kernel(hist, edges, q, eps, local, w)
+    pooled, wp = np.empty(1), np.empty(1)
+    _quantile_kernel(_column_sums(hist), edges, q, eps, pooled, wp)
+    _shrink(local, w, pooled[0], wp[0], borrow, value, weight)
+
+
+@_jit
+def _shrunk_mode_kernel(hist, narrow, wide, centres, upper, upper_pooled, edge0, width, borrow, value, weight):
+    nb = hist.shape[0]
+    local, w = np.empty(nb), np.empty(nb)
+    _mode_kernel(hist, narrow, wide, centres, upper, edge0, width, local, w)
+    pooled, wp = np.empty(1), np.empty(1)
+    _mode_kernel(_column_sums(hist), narrow, wide, centres, upper_pooled, edge0, width, pooled, wp)
+    _shrink(local, w, pooled[0], wp[0], borrow, value, weight)
+
+
+def shrunk_quantile(hist, edges, q, eps, borrow):
+    """:meth:`~.scene_shadow.SceneShadowModel._shrunk` with the quantile: ``(value, weight)`` per row."""
+    hist = np.ascontiguousarray(hist, np.float64)
+    value, weight = np.empty(hist.shape[0]), np.empty(hist.shape[0])
+    _shrunk_quantile_kernel(hist, np.ascontiguousarray(edges, np.float64), float(q), float(eps), float(borrow),
+                            value, weight)
+    return value, weight
+
+
+def shrunk_mode(hist, narrow, wide, centres, upper, upper_pooled, edge0, width, borrow):
+    """:meth:`~.scene_shadow.SceneShadowModel._shrunk` with the mode (``upper`` per row, ``upper_pooled`` the
+    pooled row's cut): ``(value, weight)`` per row."""
+    hist = np.ascontiguousarray(hist, np.float64)
+    value, weight = np.empty(hist.shape[0]), np.empty(hist.shape[0])
+    _shrunk_mode_kernel(hist, narrow, wide, np.ascontiguousarray(centres, np.float64),
+                        np.ascontiguousarray(upper, np.float64), np.full(1, float(upper_pooled)), float(edge0),
+                        float(width), float(borrow), value, weight)
+    return value, weight
+
+
+@_jit
+def _spread_kernel(hist, centres, centre, window, dark_side, eps, borrow, out):
+    nb, nh = hist.shape
+    local, w = np.empty(nb), np.empty(nb)
+    _rms_kernel(hist, centres, centre, window, dark_side, eps, local, w)
+    rows = np.empty(nb)
+    for i in range(nb):
+        rows[i] = _pairwise(hist[i], 0, nh) * centre[i]          # centre * hist.sum(axis=1)
+    flat = hist.reshape(-1)
+    pooled_centre = np.empty(1)
+    pooled_centre[0] = _pairwise(rows, 0, nb) / max(_pairwise(flat, 0, flat.shape[0]), eps)
+    pooled, wp = np.empty(1), np.empty(1)
+    _rms_kernel(_column_sums(hist), centres, pooled_centre, window, dark_side, eps, pooled, wp)
+    p, q = pooled[0], wp[0]
+    for i in range(nb):
+        shrink = w[i] / (w[i] + borrow)
+        out[i] = shrink * local[i] + (1.0 - shrink) * p * q / (q + borrow)
+
+
+def spread(hist, centres, centre, window, dark_side, eps, borrow):
+    """:meth:`~.scene_shadow.SceneShadowModel._spread`: each row's RMS spread near ``centre``, shrunk towards the
+    pooled row's (near the weighted mean centre) as the estimates are."""
+    hist = np.ascontiguousarray(hist, np.float64)
+    out = np.empty(hist.shape[0])
+    _spread_kernel(hist, np.ascontiguousarray(centres, np.float64), np.ascontiguousarray(centre, np.float64),
+                   float(window), bool(dark_side), float(eps), float(borrow), out)
+    return out
+
+
 # ------------------------------------------------------------------------------------------ the look-up
 @_jit
 def _ratio_row(l0, l1, l2, matrix, offset, grid, extent, eps, out, k):
@@ -334,48 +427,67 @@ def shadow_ratio_rows(lit_rgb, matrix, offset, grid, extent, eps):
 
 # ------------------------------------------------------------------------------------------ learning
 @_jit
-def _gather_kernel(mask, has_mask, image, background, low, high, floor, eps, table, scale, has_noise, margin,
-                   index, quotient):
-    n = image.shape[0]
+def _gather_pixel(p, image, background, low, high, floor, eps, table, scale, has_noise, margin, index, quotient,
+                  count):
+    """The candidate tests of pixel ``p`` (flat); when it passes, its row at ``count``. Returns the new count."""
     half = np.float32(0.5)
     zero = np.float32(0.0)
     top = np.float32(table.shape[1] - 1)
+    b0, b1, b2 = background[p, 0], background[p, 1], background[p, 2]
+    if not (b0 > low and b0 < high and b1 > low and b1 < high and b2 > low and b2 < high):
+        return count
+    i0, i1, i2 = image[p, 0], image[p, 1], image[p, 2]
+    if has_noise:
+        # B - I > margin * hypot(...) >= 0 implies I < B (float32): a brighter pixel fails before its noise is read
+        if margin >= zero and not (i0 < b0 and i1 < b1 and i2 < b2):
+            return count
+        for c in range(3):
+            bc = background[p, c]
+            ic = image[p, c]
+            kb = bc * scale
+            kb += half
+            kb = min(max(kb, zero), top)
+            ki = ic * scale
+            ki += half
+            ki = min(max(ki, zero), top)
+            sb = table[c, int(kb)]
+            si = table[c, int(ki)]
+            if not (bc - ic > margin * np.hypot(sb, si)):
+                return count
+    elif not (i0 < b0 and i1 < b1 and i2 < b2):
+        return count
+    index[count] = p
+    quotient[count, 0] = max(i0, floor) / max(b0, floor)
+    quotient[count, 1] = max(i1, floor) / max(b1, floor)
+    quotient[count, 2] = max(i2, floor) / max(b2, floor)
+    g = max(b1, eps)
+    quotient[count, 3] = max(b0, eps) / g
+    quotient[count, 4] = max(b2, eps) / g
+    return count + 1
+
+
+@_jit
+def _gather_kernel(mask, words, has_mask, image, background, low, high, floor, eps, table, scale, has_noise, margin,
+                   index, quotient):
+    n = image.shape[0]
     count = 0
-    for p in range(n):
-        if has_mask and not mask[p]:
+    if not has_mask:
+        for p in range(n):
+            count = _gather_pixel(p, image, background, low, high, floor, eps, table, scale, has_noise, margin,
+                                  index, quotient, count)
+        return count
+    # the mask read eight pixels at a time (a mask is mostly empty), then pixel by pixel in ascending order
+    for w in range(words.shape[0]):
+        if words[w] == 0:
             continue
-        b0, b1, b2 = background[p, 0], background[p, 1], background[p, 2]
-        if not (b0 > low and b0 < high and b1 > low and b1 < high and b2 > low and b2 < high):
-            continue
-        i0, i1, i2 = image[p, 0], image[p, 1], image[p, 2]
-        if has_noise:
-            good = True
-            for c in range(3):
-                bc = background[p, c]
-                ic = image[p, c]
-                kb = bc * scale
-                kb += half
-                kb = min(max(kb, zero), top)
-                ki = ic * scale
-                ki += half
-                ki = min(max(ki, zero), top)
-                sb = table[c, int(kb)]
-                si = table[c, int(ki)]
-                if not (bc - ic > margin * np.hypot(sb, si)):
-                    good = False
-                    break
-            if not good:
-                continue
-        elif not (i0 < b0 and i1 < b1 and i2 < b2):
-            continue
-        index[count] = p
-        quotient[count, 0] = max(i0, floor) / max(b0, floor)
-        quotient[count, 1] = max(i1, floor) / max(b1, floor)
-        quotient[count, 2] = max(i2, floor) / max(b2, floor)
-        g = max(b1, eps)
-        quotient[count, 3] = max(b0, eps) / g
-        quotient[count, 4] = max(b2, eps) / g
-        count += 1
+        for p in range(8 * w, 8 * w + 8):
+            if mask[p]:
+                count = _gather_pixel(p, image, background, low, high, floor, eps, table, scale, has_noise,
+                                      margin, index, quotient, count)
+    for p in range(8 * words.shape[0], n):
+        if mask[p]:
+            count = _gather_pixel(p, image, background, low, high, floor, eps, table, scale, has_noise, margin,
+                                  index, quotient, count)
     return count
 
 
@@ -388,14 +500,15 @@ def gather_rows(image, background, mask, max_value, noise, margin_sigma, eps):
     img = np.ascontiguousarray(image, np.float32).reshape(-1, 3)
     bg = np.ascontiguousarray(background, np.float32).reshape(-1, 3)
     has_mask = mask is not None
-    m = np.ascontiguousarray(mask, bool).reshape(-1) if has_mask else np.zeros(1, bool)
+    m = np.ascontiguousarray(mask, bool).reshape(-1) if has_mask else np.zeros(8, bool)
+    words = m[: m.size - m.size % 8].view(np.uint64) if has_mask else m.view(np.uint64)
     has_noise = noise is not None
     table = np.ascontiguousarray(noise.table, np.float32) if has_noise else np.zeros((3, 1), np.float32)
     scale = np.float32(noise._scale) if has_noise else np.float32(1.0)
     n = img.shape[0] if not has_mask else int(np.count_nonzero(m))
     index = np.empty(n, np.int64)
     quotient = np.empty((n, 5), np.float32)
-    count = _gather_kernel(m, has_mask, img, bg, np.float32(1.0), np.float32(max_value * 0.98), np.float32(1e-3),
+    count = _gather_kernel(m, words, has_mask, img, bg, np.float32(1.0), np.float32(max_value * 0.98), np.float32(1e-3),
                            np.float32(eps), table, scale, has_noise, np.float32(margin_sigma), index, quotient)
     return index[:count], quotient[:count]
 
