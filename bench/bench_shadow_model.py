@@ -19,7 +19,8 @@ Stages (exclusive times, ms per frame, medians over the timed frames):
   pooled one), which the colour's votes of the same update need;
 * ``estimate_rest`` -- the rest of the estimate (the colour's quantiles, the spreads, the error), made at the
   first look-up after an update;
-* ``lookup`` -- ``shadow_ratio`` and ``shadow_ratio_error`` at the changed pixels (the shadow test's lines);
+* ``lookup`` -- the shadow ratio and its error at the changed pixels (the shadow test's lines; one pass for both
+  with the compiled model, ``shadow_ratio_and_error``);
 * ``direction`` -- :class:`~noise_shadow_ros.core.scene.geometry.ShadowDirection`'s update (from the labels;
   compiled with the pipeline's backend, numba, in both runs);
 * ``total`` -- their sum per frame (median of the sums).
@@ -60,7 +61,7 @@ from noise_shadow_ros.core.scene.scene_shadow import SceneShadowModel  # noqa: E
 
 STAGES = ("learning", "estimate_umbra", "estimate_rest", "lookup", "direction")
 _WRAPPED = {"update": "learning", "_estimate_umbra": "estimate_umbra", "_estimate": "estimate_rest",
-            "shadow_ratio": "lookup", "shadow_ratio_error": "lookup"}
+            "shadow_ratio": "lookup", "shadow_ratio_error": "lookup", "shadow_ratio_and_error": "lookup"}
 
 
 class StageTimer:

@@ -92,6 +92,9 @@ def test_the_compiled_shadow_ratio_is_the_reference():
     a, c = models["numpy"].shadow_ratio(colours), models["numba"].shadow_ratio(colours)
     np.testing.assert_array_equal(c, a)
     np.testing.assert_array_equal(models["numba"].shadow_ratio(colours.reshape(50, 100, 3)), a.reshape(50, 100, 3))
+    ratio, error = models["numba"].shadow_ratio_and_error(colours.reshape(50, 100, 3))
+    np.testing.assert_array_equal(ratio, a.reshape(50, 100, 3))
+    np.testing.assert_array_equal(error, models["numpy"].shadow_ratio_error(colours).reshape(50, 100, 3))
     assert np.ptp(a[:, 0] / a[:, 2]) > 0.05          # the prior's colour dependence is exercised
     # the prior's map is written out per column: the same ratio as the product, to rounding
     prior = models["numpy"].prior
@@ -118,6 +121,9 @@ def test_compiled_learning_leaves_the_reference_state_over_a_simulated_video(vid
         np.testing.assert_array_equal(models["numba"].shadow_ratio(rows), models["numpy"].shadow_ratio(rows))
         np.testing.assert_array_equal(models["numba"].shadow_ratio_error(rows),
                                       models["numpy"].shadow_ratio_error(rows))
+        for got, want in zip(models["numba"].shadow_ratio_and_error(rows),
+                             models["numpy"].shadow_ratio_and_error(rows)):
+            np.testing.assert_array_equal(got, want)
     assert used > 20 and sampled > 0                  # learned, and the subsampling above max_samples ran
     assert models["numpy"].summary()["populated_bins"] >= 1
 

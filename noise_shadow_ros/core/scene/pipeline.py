@@ -325,8 +325,11 @@ def classify_scene(
         b, i = b32.astype(np.float64), i32.astype(np.float64)
         vi = (si**2).astype(np.float64)
         vb = (sb**2).astype(np.float64) / float(reference_frames)
-        r = np.asarray(model.shadow_ratio(b), dtype=np.float64)
-        e = np.asarray(model.shadow_ratio_error(b), dtype=np.float64)
+        if hasattr(model, "shadow_ratio_and_error"):    # the scene shadow model: both in one look-up
+            r, e = (np.asarray(v, dtype=np.float64) for v in model.shadow_ratio_and_error(b))
+        else:
+            r = np.asarray(model.shadow_ratio(b), dtype=np.float64)
+            e = np.asarray(model.shadow_ratio_error(b), dtype=np.float64)
         # the shadow line (4.13) fitted and tested at the changed pixels (and, with ``occlusion``, the
         # below-umbra step): core/detect/steps.py
         is_shadow, occluded, n, chi2 = shadow_line_test(i, b, r, e, vi, vb, chi_square_bound(confidence, 2),

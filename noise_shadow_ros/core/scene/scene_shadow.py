@@ -183,6 +183,13 @@ class SceneShadowModel:
     learned_error : add the spread of the scene's own umbra to the line's error (step 3).
     error_floor : smallest 1-sigma relative error of a learned ratio (compression, metamerism within a bin).
     prior_error : 1-sigma relative error of the prior alone (the sun/sky pair is a guess about this scene).
+
+    ``backend`` (attribute, ``"numpy"`` by default; :class:`~.pipeline.VideoPipeline` sets its own): ``"numba"``
+    runs the learning (:meth:`update`, with a tabulated noise model or none), the estimate's statistics and
+    :meth:`shadow_ratio` by :mod:`.shadow_kernels`, which give the numpy code's values bit for bit (the numpy code
+    is the reference implementation). Per frame the estimate is made once: its umbra part (what the colour's
+    votes of the same update need, :meth:`_estimate_umbra`) is kept until the umbra's histogram changes, the rest
+    at the first look-up after an update. Nothing else is kept between frames but the histograms (the state).
     """
 
     def __init__(
@@ -653,6 +660,18 @@ class SceneShadowModel:
         error, shrinking as the colour's bin (or the pooled estimate) gathers samples."""
         _, error, _ = self._estimate()
         return self._lookup(lit_rgb, error)
+
+    def shadow_ratio_and_error(self, lit_rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(shadow_ratio(lit_rgb), shadow_ratio_error(lit_rgb))``; compiled (``backend="numba"``) in one pass,
+        the bilinear weights of a colour made once for both."""
+        lit_rgb = np.asarray(lit_rgb, dtype=np.float64)
+        if self.backend == "numba" and lit_rgb.ndim >= 1 and lit_rgb.shape[-1] == 3:
+            from .shadow_kernels import shadow_ratio_rows
+
+            log_ratio, error, _ = self._estimate()
+            return shadow_ratio_rows(lit_rgb, self.prior.matrix, log_ratio - self._prior_log, self.grid,
+                                     self.extent, _EPS, error=error)
+        return self.shadow_ratio(lit_rgb), self.shadow_ratio_error(lit_rgb)
 
     def samples(self, lit_rgb: np.ndarray) -> np.ndarray:
         """The (forgetting-weighted) number of umbra samples behind the bin of each colour."""

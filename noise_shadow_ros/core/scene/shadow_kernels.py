@@ -375,8 +375,10 @@ def spread(hist, centres, centre, window, dark_side, eps, borrow):
 
 # ------------------------------------------------------------------------------------------ the look-up
 @_jit
-def _ratio_row(l0, l1, l2, matrix, offset, grid, extent, eps, out, k):
-    """The shadow ratio of one lit colour into ``out[k]``: ``clip(prior * exp(bilinear offset), 0.01, 1)``."""
+def _ratio_row(l0, l1, l2, matrix, offset, grid, extent, eps, out, k, error, with_error, error_out):
+    """The shadow ratio of one lit colour into ``out[k]``: ``clip(prior * exp(bilinear offset), 0.01, 1)``;
+    ``with_error``: also the bilinear ``error`` table's value into ``error_out[k]`` (the same weights:
+    :func:`~.kernels.bilinear_lookup`'s values)."""
     # the prior (LinearRatioPrior.ratio): M P(1) column by column, over max(P(1), eps), clipped
     d0, d1, d2 = max(l0, eps), max(l1, eps), max(l2, eps)
     # the learned offset (SceneShadowModel._lookup, as kernels.bilinear_lookup)
@@ -405,23 +407,34 @@ def _ratio_row(l0, l1, l2, matrix, offset, grid, extent, eps, out, k):
         off = (w00 * offset[u0 * grid + v0, c] + w10 * offset[u1 * grid + v0, c]
                + w01 * offset[u0 * grid + v1, c] + w11 * offset[u1 * grid + v1, c])
         out[k, c] = min(max(prior * np.exp(off), 0.01), 1.0)
+        if with_error:
+            error_out[k, c] = (w00 * error[u0 * grid + v0, c] + w10 * error[u1 * grid + v0, c]
+                               + w01 * error[u0 * grid + v1, c] + w11 * error[u1 * grid + v1, c])
 
 
 @_jit
-def _ratio_kernel(lit, matrix, offset, grid, extent, eps, out):
+def _ratio_kernel(lit, matrix, offset, grid, extent, eps, out, error, with_error, error_out):
     for k in range(lit.shape[0]):
-        _ratio_row(lit[k, 0], lit[k, 1], lit[k, 2], matrix, offset, grid, extent, eps, out, k)
+        _ratio_row(lit[k, 0], lit[k, 1], lit[k, 2], matrix, offset, grid, extent, eps, out, k, error, with_error,
+                   error_out)
 
 
-def shadow_ratio_rows(lit_rgb, matrix, offset, grid, extent, eps):
+def shadow_ratio_rows(lit_rgb, matrix, offset, grid, extent, eps, error=None):
     """:meth:`~.scene_shadow.SceneShadowModel.shadow_ratio` of colours ``lit_rgb`` (..., 3): one pass, the same
-    float64 values (``offset`` the per-bin learned log offset (bins, 3), ``matrix`` the prior's map)."""
+    float64 values (``offset`` the per-bin learned log offset (bins, 3), ``matrix`` the prior's map). With an
+    ``error`` table (bins, 3): ``(ratio, error)``, its :meth:`~.scene_shadow.SceneShadowModel.shadow_ratio_error`
+    in the same pass."""
     lit = np.ascontiguousarray(lit_rgb, np.float64)
     shape = lit.shape
     flat = lit.reshape(-1, 3)
     out = np.empty(flat.shape, np.float64)
+    with_error = error is not None
+    error_out = np.empty(flat.shape if with_error else (1, 3), np.float64)
     _ratio_kernel(flat, np.ascontiguousarray(matrix, np.float64), np.ascontiguousarray(offset, np.float64),
-                  int(grid), float(extent), float(eps), out)
+                  int(grid), float(extent), float(eps), out,
+                  np.ascontiguousarray(error, np.float64) if with_error else np.zeros((1, 3)), with_error, error_out)
+    if with_error:
+        return out.reshape(shape), error_out.reshape(shape)
     return out.reshape(shape)
 
 
@@ -523,7 +536,7 @@ def _select_kernel(logs, rows, lo, hi, matrix, offset, grid, extent, eps, tol0, 
         if not (gd >= lo and gd <= hi):
             continue
         _ratio_row(np.float64(rows[k, 0]), np.float64(rows[k, 1]), np.float64(rows[k, 2]), matrix, offset, grid,
-                   extent, eps, ratio, k)
+                   extent, eps, ratio, k, offset, False, ratio)
         r0 = np.log(ratio[k, 0])
         r1 = np.log(ratio[k, 1])
         r2 = np.log(ratio[k, 2])
@@ -708,6 +721,7 @@ def warm_up() -> float | None:
                 model.update(image, background, noise, mask=mask)
             model.shadow_ratio(np.ones((2, 3)))
             model.shadow_ratio_error(np.ones((2, 3)))
+            model.shadow_ratio_and_error(np.ones((2, 3)))
         pairwise_sum(np.ones(3))
         _WARM["done"] = True
         _WARM["seconds"] = time.perf_counter() - t0
