@@ -179,10 +179,21 @@ def _mode_kernel(hist, narrow, wide, centres, upper, edge0, width, value, total)
             total[row] = 0.0
             value[row] = 0.0
             continue
+        first = 0
+        while h[first] == 0.0:
+            first += 1
+        last = nh - 1
+        while h[last] == 0.0:
+            last -= 1
         for ll in range(nh):
-            # beyond the cut the value is -inf whatever the smoothing (not computed)
-            smooth[ll] = (_correlate(h, narrow, rn, ll) - _correlate(h, wide, rw, ll)) if centres[ll] <= upper[row] \
-                else -np.inf
+            # beyond the cut the value is -inf whatever the smoothing (not computed); a window holding only zeros
+            # correlates to +0.0 exactly (0 * w, plus (0 + 0) * w), so it is not computed either
+            if centres[ll] > upper[row]:
+                smooth[ll] = -np.inf
+                continue
+            a = _correlate(h, narrow, rn, ll) if ll + rn >= first and ll - rn <= last else 0.0
+            b = _correlate(h, wide, rw, ll) if ll + rw >= first and ll - rw <= last else 0.0
+            smooth[ll] = a - b
         k = 0
         best = smooth[0]
         for ll in range(1, nh):
