@@ -143,14 +143,15 @@ def test_the_pipeline_labels_the_same_with_the_compiled_shadow_model():
         pipe.calibrate(list(scene.background(16)))
         pipes[b] = pipe
     assert pipes["numba"].shadow.backend == "numba" and pipes["numpy"].shadow.backend == "numpy"
-    shadow = 0
+    shadow = change = 0
     for k, frame in enumerate(frames):
         labels = {b: p.process(frame) for b, p in pipes.items()}
         np.testing.assert_array_equal(labels["numba"], labels["numpy"], err_msg=f"labels of frame {k}")
         shadow += int(np.count_nonzero(labels["numpy"] == LABEL_SHADOW))
+        change += int(np.count_nonzero(labels["numpy"] == LABEL_CHANGE))
         if k % 50 == 0:
             _same_state(pipes["numpy"].shadow, pipes["numba"].shadow, f"after frame {k}")
-    assert shadow > 1000 and np.count_nonzero(labels["numpy"] == LABEL_CHANGE) >= 0
+    assert shadow > 1000 and change > 1000            # the run exercised both labels
     assert pipes["numpy"].shadow.summary()["populated_bins"] >= 1
 
 

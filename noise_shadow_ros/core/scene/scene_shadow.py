@@ -496,11 +496,7 @@ class SceneShadowModel:
 
         sigma = max(self.mode_smoothing / width, 0.5)
         hist = np.asarray(hist, float)
-        # not within three smoothing widths of the ``lightest`` cut: there the noise of unchanged pixels, cut
-        # off by the window, makes a cliff (a peak of the difference) that is no umbra
-        prior_g = self._prior_log[:, 1] if hist.shape[0] == self._prior_log.shape[0] else \
-            np.full(hist.shape[0], float(np.mean(self._prior_log[:, 1])))
-        upper = np.log(self.lightest) - prior_g - 3.0 * self.mode_smoothing
+        upper = self._mode_upper(hist.shape[0])
         centres = 0.5 * (edges[:-1] + edges[1:])
         if self.backend == "numba":
             from .shadow_kernels import mode_rows
@@ -524,6 +520,14 @@ class SceneShadowModel:
         value = edges[0] + (k + 0.5 + np.clip(delta, -0.5, 0.5)) * width
         total = hist.sum(axis=1)
         return np.where(total > 0, value, 0.0), total
+
+    def _mode_upper(self, rows: int) -> np.ndarray:
+        """The mode's cut per row (the bins' rows, or 1 for the pooled row, at the prior's mean): not within three
+        smoothing widths of the ``lightest`` cut, where the noise of unchanged pixels, cut off by the window, makes
+        a cliff (a peak of the difference) that is no umbra."""
+        prior_g = self._prior_log[:, 1] if rows == self._prior_log.shape[0] else \
+            np.full(rows, float(np.mean(self._prior_log[:, 1])))
+        return np.log(self.lightest) - prior_g - 3.0 * self.mode_smoothing
 
     def _quantile_rows(self, hist: np.ndarray, edges: np.ndarray, q: float) -> tuple[np.ndarray, np.ndarray]:
         if self.backend == "numba":
@@ -551,10 +555,8 @@ class SceneShadowModel:
             width = edges[1] - edges[0]
             sigma = max(self.mode_smoothing / width, 0.5)
             narrow, wide = self._dog_weights(sigma, hist.shape[1])
-            return sk.shrunk_mode(hist, narrow, wide, 0.5 * (edges[:-1] + edges[1:]),
-                                  np.log(self.lightest) - self._prior_log[:, 1] - 3.0 * self.mode_smoothing,
-                                  np.log(self.lightest) - float(np.mean(self._prior_log[:, 1]))
-                                  - 3.0 * self.mode_smoothing, edges[0], width, self.borrow)
+            return sk.shrunk_mode(hist, narrow, wide, 0.5 * (edges[:-1] + edges[1:]), self._mode_upper(hist.shape[0]),
+                                  self._mode_upper(1)[0], edges[0], width, self.borrow)
         stat = self._mode if mode else self._quantile_rows
         local, w = stat(hist, edges, q)
         pooled, wp = stat(hist.sum(axis=0, keepdims=True), edges, q)

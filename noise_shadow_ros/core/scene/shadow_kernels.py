@@ -46,7 +46,8 @@ import numpy as np
 from noise_shadow_ros.core.detect.kernels import AVAILABLE, _jit
 
 __all__ = ["AVAILABLE", "gather_rows", "select_candidates", "accumulate_umbra", "accumulate_colour", "mode_rows",
-           "quantile_rows", "rms_rows", "shrunk_quantile", "shrunk_mode", "spread", "shadow_ratio_rows", "gaussian_weights", "warm_up"]
+           "quantile_rows", "rms_rows", "shrunk_quantile", "shrunk_mode", "spread", "shadow_ratio_rows",
+           "gaussian_weights", "pairwise_sum", "warm_up"]
 
 
 # ------------------------------------------------------------------------------------------ numpy's arithmetic
