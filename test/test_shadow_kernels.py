@@ -182,10 +182,12 @@ def test_a_restored_compiled_model_continues_as_the_uninterrupted_one(video):
 
 @pytest.mark.parametrize("seed", range(6))
 def test_the_direction_from_labels_is_the_reference(seed):
-    """ShadowDirection.update_labels (compiled: the region sums read from the two comparisons' uint8 views) adds
-    what update(labels == change, labels == shadow) of the reference adds."""
+    """ShadowDirection.update_labels (compiled: the region sums from the label image, its empty 8-pixel words
+    skipped; widths not a multiple of 8 too) gives kernels.offset_sums' regions and sums and adds what
+    update(labels == change, labels == shadow) of the reference adds."""
     import cv2
 
+    from noise_shadow_ros.core.scene import kernels
     from noise_shadow_ros.core.scene.geometry import ShadowDirection
     from noise_shadow_ros.core.scene.pipeline import LABEL_UNKNOWN
 
@@ -202,6 +204,8 @@ def test_the_direction_from_labels_is_the_reference(seed):
         labels[rng.random(shape) < 0.01] = LABEL_UNKNOWN          # neither: left out of both masks
         if frame == 3:
             labels[:] = 0                                          # nothing labelled
+        np.testing.assert_array_equal(shadow_kernels.label_offset_sums(labels, LABEL_CHANGE, LABEL_SHADOW),
+                                      kernels.offset_sums(labels == LABEL_CHANGE, labels == LABEL_SHADOW))
         directions["numba"].update_labels(labels, LABEL_CHANGE, LABEL_SHADOW)
         directions["numpy"].update(labels == LABEL_CHANGE, labels == LABEL_SHADOW)
         a, b = directions["numpy"].state_arrays(), directions["numba"].state_arrays()

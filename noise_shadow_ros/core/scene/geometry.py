@@ -101,17 +101,16 @@ class ShadowDirection:
 
     def update_labels(self, labels: np.ndarray, change_value: int, shadow_value: int) -> None:
         """:meth:`update` with ``labels == change_value`` and ``labels == shadow_value``. With the numba backend the
-        region sums (:func:`~.kernels.offset_sums`) read the two comparisons as they are (uint8 views of them; the
-        labels are exclusive, so the shadow mask is already without the change): no conversions, the same sums."""
+        region sums come from the label image itself (:func:`~.shadow_kernels.label_offset_sums`, which skips its
+        empty 8-pixel words: the same regions and sums as :func:`~.kernels.offset_sums`)."""
         if change_value == shadow_value:
             raise ValueError(f"change and shadow labels must differ, both are {change_value!r}")
-        change, shadow = labels == change_value, labels == shadow_value
         if self.backend != "numba":
-            self.update(change, shadow)
+            self.update(labels == change_value, labels == shadow_value)
             return
-        from .kernels import offset_sums
+        from .shadow_kernels import label_offset_sums
 
-        self._add(*_offsets_of_sums(offset_sums(change.view(np.uint8), shadow.view(np.uint8)), _MIN_AREA))
+        self._add(*_offsets_of_sums(label_offset_sums(labels, change_value, shadow_value), _MIN_AREA))
 
     def update(self, change: np.ndarray, shadow: np.ndarray) -> None:
         self._add(*shadow_offsets(change, shadow, backend=self.backend))

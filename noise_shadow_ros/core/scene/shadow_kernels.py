@@ -32,7 +32,9 @@ Kernels:
   and :func:`shrunk_mode`, :func:`shrunk_quantile`, :func:`spread` -- each with its pooled row and the shrinking
   towards it, one call per histogram (the estimate's combination of them stays numpy's, shared);
 * :func:`shadow_ratio_rows` -- :meth:`~.scene_shadow.SceneShadowModel.shadow_ratio`: the prior's ratio (its map
-  written out per column), times ``exp`` of the bilinearly interpolated learned offset, clipped.
+  written out per column), times ``exp`` of the bilinearly interpolated learned offset, clipped;
+* :func:`label_offset_sums` -- :class:`~.geometry.ShadowDirection`'s region sums (:func:`~.kernels.offset_sums`)
+  from the label image, skipping its empty 8-pixel words.
 
 ``cache=True`` as in :mod:`.kernels`; :func:`warm_up` compiles (or loads) them once per process.
 """
@@ -43,11 +45,11 @@ import time
 
 import numpy as np
 
-from noise_shadow_ros.core.detect.kernels import AVAILABLE, _jit
+from noise_shadow_ros.core.detect.kernels import AVAILABLE, _find, _jit
 
 __all__ = ["AVAILABLE", "gather_rows", "select_candidates", "accumulate_umbra", "accumulate_colour", "mode_rows",
            "quantile_rows", "rms_rows", "shrunk_quantile", "shrunk_mode", "spread", "shadow_ratio_rows",
-           "gaussian_weights", "pairwise_sum", "warm_up"]
+           "gaussian_weights", "pairwise_sum", "label_offset_sums", "warm_up"]
 
 
 # ------------------------------------------------------------------------------------------ numpy's arithmetic
@@ -704,6 +706,98 @@ def accumulate_colour(model, logs, bins, umbra_log, scratch):
                    np.ascontiguousarray(model._prior_k), model._k_edges, counts, touched)
 
 
+# ------------------------------------------------------------------------------------------ shadow direction
+@_jit
+def _label_region_sums(labels, both, words, change_value, shadow_value, ry, rs, re, parent, row_start):
+    """:func:`~.kernels.offset_sums` from a label image: the runs of ``both`` (non-zero where the label is change
+    or shadow; rows padded with zeros to whole 8-pixel ``words``, the same memory) found by skipping empty words,
+    joined 8-connected by union-find, the regions ordered by their first 2x2 block (OpenCV's label order), and
+    per region the change and shadow counts and row/column sums (integers: exact in float64, in any order)."""
+    h, w = labels.shape
+    n = 0
+    for y in range(h):
+        row_start[y] = n
+        x = 0
+        while x < w:
+            if x % 8 == 0 and words[y, x // 8] == 0:
+                x += 8
+                continue
+            if both[y, x] != 0:
+                start = x
+                while x < w and both[y, x] != 0:
+                    x += 1
+                ry[n] = y
+                rs[n] = start
+                re[n] = x - 1
+                parent[n] = n
+                n += 1
+            else:
+                x += 1
+    row_start[h] = n
+    for y in range(1, h):
+        i, i_end = row_start[y - 1], row_start[y]
+        j, j_end = row_start[y], row_start[y + 1]
+        while i < i_end and j < j_end:
+            if rs[i] <= re[j] + 1 and rs[j] <= re[i] + 1:       # touching, diagonally included
+                a, b = _find(parent, i), _find(parent, j)
+                if a != b:
+                    if a < b:
+                        parent[b] = a
+                    else:
+                        parent[a] = b
+            if re[i] < re[j]:
+                i += 1
+            else:
+                j += 1
+    key = np.full(n, np.iinfo(np.int64).max, np.int64)
+    blocks_w = (w + 1) // 2
+    for k in range(n):
+        root = _find(parent, k)
+        first = (ry[k] // 2) * blocks_w + rs[k] // 2
+        if first < key[root]:
+            key[root] = first
+    roots = np.empty(n, np.int64)
+    m = 0
+    for k in range(n):
+        if parent[k] == k:
+            roots[m] = k
+            m += 1
+    order = np.argsort(key[roots[:m]])
+    slot = np.empty(n, np.int64)
+    for i in range(m):
+        slot[roots[order[i]]] = i
+    sums = np.zeros((m, 6), np.float64)
+    for k in range(n):
+        j = slot[_find(parent, k)]
+        y = ry[k]
+        for x in range(rs[k], re[k] + 1):
+            v = labels[y, x]
+            if v == change_value:
+                sums[j, 0] += 1.0
+                sums[j, 1] += y
+                sums[j, 2] += x
+            elif v == shadow_value:
+                sums[j, 3] += 1.0
+                sums[j, 4] += y
+                sums[j, 5] += x
+    return sums
+
+
+def label_offset_sums(labels, change_value: int, shadow_value: int) -> np.ndarray:
+    """:func:`~.kernels.offset_sums` of ``labels == change_value`` and ``labels == shadow_value`` (exclusive
+    labels), from the label image: its empty 8-pixel words skipped (a frame's labels are mostly unchanged), the
+    same regions in the same order and the same sums. (regions, 6) float64."""
+    labels = np.ascontiguousarray(labels, np.uint8)
+    h, w = labels.shape
+    padded = -(-w // 8) * 8
+    both = np.zeros((h, padded), np.uint8)
+    np.logical_or(labels == change_value, labels == shadow_value, out=both.view(bool)[:, :w])
+    runs = h * ((w + 2) // 2)
+    ry, rs, re, parent = (np.empty(runs, np.int64) for _ in range(4))
+    return _label_region_sums(labels, both, both.view(np.uint64), np.uint8(change_value), np.uint8(shadow_value),
+                              ry, rs, re, parent, np.empty(h + 1, np.int64))
+
+
 # ------------------------------------------------------------------------------------------ warm-up
 _WARM_LOCK = threading.Lock()
 _WARM = {"done": False, "seconds": None}
@@ -735,6 +829,7 @@ def warm_up() -> float | None:
             model.shadow_ratio_error(np.ones((2, 3)))
             model.shadow_ratio_and_error(np.ones((2, 3)))
         pairwise_sum(np.ones(3))
+        label_offset_sums(np.array([[0, 50, 0], [255, 255, 170]], np.uint8), 255, 50)
         _WARM["done"] = True
         _WARM["seconds"] = time.perf_counter() - t0
         return _WARM["seconds"]
