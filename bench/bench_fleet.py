@@ -22,12 +22,13 @@ thread):
     result's way back;
 ``1 worker`` / ``2 workers``
     :func:`noise_shadow_ros.fleet.run_fleet` on a ``LocalCluster`` (processes, one thread each, 127.0.0.1, no
-    dashboard) started for this run and warmed up (every worker ran a job), so the figures are the steady state
-    of a running cluster; its start-up is reported apart. Only one cluster exists at a time (none idles beside
-    the one measured). The client's process also holds the scheduler and the nannies ("client CPU");
+    dashboard) started for this run and warmed up (every worker ran a job in the thread its tasks run in), so
+    the figures are the steady state of a running cluster; its start-up is reported apart. Only one cluster
+    exists at a time (none idles beside the one measured). The client's process also holds the scheduler and
+    the nannies ("client CPU");
 ``2 plain processes`` (the machine's ceiling, not a product way)
-    the jobs split over two spawned Python processes of this bench (``concurrent.futures``, each warmed up with a
-    job first), no Dask at all: what two cores of this machine give for two copies of the same work. Its
+    the jobs split over two spawned Python processes of this bench (``concurrent.futures``, every process warmed
+    up with a job first), no Dask at all: what two cores of this machine give for two copies of the same work. Its
     speed-up over serial is the most any 2-worker fleet can reach here; on this VM both cores busy cost each
     frame more CPU than one alone (shared caches, memory, the host), which is why it is measured and not assumed;
 ``1 worker, Dask defaults`` (``--dask-defaults``)
@@ -37,7 +38,8 @@ The ways run ``--repeats`` times, interleaved (rotated order) so that other load
 medians are reported. Wall-clock ratios need a quiet machine; the robust figures on a shared one are CPU times
 per input frame: ``task CPU`` (the task thread's own ``time.thread_time()``, measured inside ``run_job``) and
 ``process CPU`` (serial: this process's ``time.process_time()``; fleets: the worker processes' CPU time by
-``psutil``, every thread of them), which differ only by what Dask's threads in the worker take.
+``psutil``, every thread of them), which differ only by what Dask's threads in the worker take; and the task
+thread's minor page faults per frame (``getrusage(RUSAGE_THREAD)``: memory the allocator mapped afresh).
 
 Scheduling overhead per task: on 1 worker, (the fleet's wall time - the sum of the tasks' own run times measured
 inside the worker) / bags, i.e. the time per bag the worker was not replaying (pickling the job, the scheduler,
@@ -118,7 +120,12 @@ def _plain_once(jobs, out: Path, processes: int, warm_out: Path) -> dict:
     from noise_shadow_ros import fleet
 
     with ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context("spawn")) as pool:
-        list(pool.map(fleet.run_job, [jobs[0]] * processes, [str(warm_out / f"p{k}") for k in range(processes)]))
+        warmed: set[int] = set()
+        for attempt in range(5):  # until every process has run a job (one process may take both of a round)
+            warmed |= {r["pid"] for r in pool.map(fleet.run_job, [jobs[0]] * processes,
+                                                    [str(warm_out / f"p{attempt}_{k}") for k in range(processes)])}
+            if len(pool._processes) == processes and warmed >= set(pool._processes):  # noqa: SLF001
+                break
         pids = list(pool._processes)  # noqa: SLF001 (the pool's own processes, for their CPU time)
         cpu0 = _cpu(pids)
         t0 = time.perf_counter()
@@ -144,7 +151,15 @@ def _fleet_once(jobs, out: Path, workers: int, dask_config, warm_out: Path) -> d
     try:
         client.wait_for_workers(workers, timeout=300)
         startup = time.perf_counter() - t0
-        client.run(fleet.run_job, jobs[0], str(warm_out))  # imports, numba kernels, profiles: once per process
+        # imports, numba kernels, profiles: once per process, and in the thread that runs the tasks (the worker's
+        # executor thread, not client.run's event-loop thread: a thread's first bag costs more, its malloc arena
+        # and OpenCV's buffers are its own)
+        warm = [client.submit(fleet.run_job, jobs[0], str(warm_out / f"w{k}"), workers=[address], pure=False)
+                for k, address in enumerate(client.nthreads())]
+        bad = [r["name"] for r in client.gather(warm) if r["status"] != "ok"]
+        if bad:
+            raise RuntimeError(f"warm-up: jobs failed: {bad}")
+        del warm
         pids = list(client.run(os.getpid).values())
         cpu0, workers0 = time.process_time(), _cpu(pids)
         t0 = time.perf_counter()
@@ -187,6 +202,7 @@ def run(n_bags: int, size, frames: int, repeats: int, dask_defaults: bool = Fals
         task_cpu: dict[str, list[float]] = {k: [] for k in ways}   # ms of the task thread's CPU per frame
         task_wall: dict[str, list[float]] = {k: [] for k in ways}  # ms of the task's wall time per frame
         process_cpu: dict[str, list[float]] = {k: [] for k in ways}  # ms per frame: this process / the workers
+        faults: dict[str, list[float]] = {k: [] for k in ways}  # the task thread's minor page faults per frame
         fleets = [k for k in ways if isinstance(ways[k], tuple)]
         client_cpu: dict[str, list[float]] = {k: [] for k in fleets}  # ms per bag, this process
         startup: dict[str, list[float]] = {k: [] for k in fleets}
@@ -222,6 +238,8 @@ def run(n_bags: int, size, frames: int, repeats: int, dask_defaults: bool = Fals
                 task_cpu[way].append(1e3 * sum(j["task_cpu_s"] for j in rows) / n_frames)
                 task_wall[way].append(1e3 * sum(j["task_s"] for j in rows) / n_frames)
                 process_cpu[way].append(1e3 * used / n_frames)
+                if all("task_minor_faults" in j for j in rows):
+                    faults[way].append(sum(j["task_minor_faults"] for j in rows) / n_frames)
         # what the task did before: read its output bag again for the labels' digest (now taken as it writes)
         last = tmp / f"out_{repeats - 1}_serial" / jobs[0].name / "replay.mcap"
         cpu0 = time.thread_time()
@@ -246,6 +264,7 @@ def run(n_bags: int, size, frames: int, repeats: int, dask_defaults: bool = Fals
     result["task_cpu_ms_per_frame_runs"] = task_cpu
     result["task_wall_ms_per_frame"] = {way: med(v) for way, v in task_wall.items()}
     result["process_cpu_ms_per_frame"] = {way: med(v) for way, v in process_cpu.items()}
+    result["task_minor_faults_per_frame"] = {way: med(v) if v else None for way, v in faults.items()}
     result["client_process_cpu_ms_per_bag"] = {way: med(v) for way, v in client_cpu.items()}
     result["startup_s"] = {way: med(v) for way, v in startup.items()}
     result["speedup_1_worker"] = medians["serial"] / medians["1 worker"]
@@ -286,15 +305,17 @@ def main(argv=None) -> int:
           f"{r['repeats']} interleaved repeats on {r['cpu_count']} CPUs, load average "
           f"{r['load_average_start'][0]:.1f} -> {r['load_average_end'][0]:.1f}")
     print(f"{'way':24s} {'median wall s':>13s} {'frames/s':>9s} {'speed-up':>9s} {'task CPU':>9s} {'task wall':>9s} "
-          f"{'process CPU':>11s} {'client CPU':>10s}   walls")
+          f"{'process CPU':>11s} {'client CPU':>10s} {'faults':>7s}   walls")
     print(f"{'':24s} {'':>13s} {'':>9s} {'vs serial':>9s} {'ms/frame':>9s} {'ms/frame':>9s} {'ms/frame':>11s} "
-          f"{'ms/bag':>10s}")
+          f"{'ms/bag':>10s} {'/frame':>7s}")
     for way in r["ways"]:
         speedup = r["median_wall_s"]["serial"] / r["median_wall_s"][way]
         client = r["client_process_cpu_ms_per_bag"].get(way)
+        faults = r["task_minor_faults_per_frame"].get(way)
         print(f"{way:24s} {r['median_wall_s'][way]:13.2f} {r['median_input_fps'][way]:9.1f} {speedup:9.2f} "
               f"{r['task_cpu_ms_per_frame'][way]:9.2f} {r['task_wall_ms_per_frame'][way]:9.2f} "
-              f"{r['process_cpu_ms_per_frame'][way]:11.2f} {'-' if client is None else f'{client:.0f}':>10s}   "
+              f"{r['process_cpu_ms_per_frame'][way]:11.2f} {'-' if client is None else f'{client:.0f}':>10s} "
+              f"{'-' if faults is None else f'{faults:.0f}':>7s}   "
               + " ".join(f"{x:.2f}" for x in r["wall_s"][way]))
     print(f"2 workers vs 1 worker: {r['speedup_2_vs_1_worker']:.2f}x; scheduling overhead "
           f"{r['overhead_ms_per_task']:.0f} ms per task (1 worker: wall - tasks' own time; median wall 1 worker - "

@@ -30,3 +30,7 @@ distributed:
       # 640x480 replay 2x slower; these keep frame-sized buffers in the heap (as fast as a plain process)
       MALLOC_TRIM_THRESHOLD_: 268435456
       MALLOC_MMAP_THRESHOLD_: 33554432
+      # one malloc arena: a task runs in the worker's executor thread, whose own arena (64 MiB mmap'ed heaps,
+      # unmapped whenever one empties) faulted a 640x480 frame's buffers in afresh: 117-560 minor faults a frame
+      # against 4 in a main thread, and the first bag on a fresh thread 24.1 vs 19.3 ms CPU a frame
+      MALLOC_ARENA_MAX: 1

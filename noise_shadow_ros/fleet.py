@@ -87,8 +87,15 @@ SINGLE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_N
 #: ``MALLOC_TRIM_THRESHOLD_=65536``, which (setting it at all turns glibc's adaptive mmap threshold off) makes
 #: every array above 128 KiB a fresh mmap with its page faults: a 640x480 replay ran 2x slower in a worker than
 #: in a plain process. With the mmap threshold at glibc's maximum (32 MiB) it runs as fast as in a plain one.
+#: ``MALLOC_ARENA_MAX=1``: a Dask task runs in the worker's executor thread, not the main one, and glibc gives
+#: every such thread an arena of its own, built of 64 MiB mmap'ed heaps that are unmapped whenever one empties
+#: (whatever the trim threshold): a replay's frame-sized buffers were faulted in again and again, 117-560 minor
+#: page faults a 640x480 frame in the task thread against 4 in the main thread, and the first bag on a fresh
+#: executor thread cost 24.1 against 19.3 ms CPU a frame. With the one (main) arena the task thread faults as
+#: the main thread does (4 a frame; ``bench/bench_fleet.py``'s "faults" column). A worker runs one task thread,
+#: so the arena's lock has no one to wait for but Dask's event loop.
 WORKER_ENV = {**SINGLE_THREAD_ENV, "MALLOC_TRIM_THRESHOLD_": "268435456",
-              "MALLOC_MMAP_THRESHOLD_": "33554432"}
+              "MALLOC_MMAP_THRESHOLD_": "33554432", "MALLOC_ARENA_MAX": "1"}
 #: Dask's settings for a fleet (the LocalCluster's; ``config/dask_fleet.yaml`` for a cluster of your own):
 #:
 #: * ``worker-saturation`` 1.0: a worker holds only the task it runs (Dask's default 1.1 sends a one-thread
@@ -670,7 +677,7 @@ def _scene(job: FleetJob, local: Path, out: Path, out_dir: str = "") -> dict:
 def run_job(job: FleetJob, out_dir: str) -> dict:
     """Replay one job into ``out_dir/<job name>/`` (on a worker). Never raises for the job's own failure: the
     result says ``status: failed`` with the error in one line (a worker that dies is the scheduler's business)."""
-    started, cpu = time.perf_counter(), time.thread_time()
+    started, cpu, faults = time.perf_counter(), time.thread_time(), _thread_minor_faults()
     _single_threaded()
     result: dict[str, Any] = {"name": job.name, "source": job.source, "kind": job.kind, "mode": job.mode,
                               "config_file": job.config_file, "host": socket.gethostname(), "pid": os.getpid()}
@@ -683,7 +690,19 @@ def run_job(job: FleetJob, out_dir: str) -> dict:
         result.update(status="failed", error=_one_line(exc))
     result["task_s"] = time.perf_counter() - started
     result["task_cpu_s"] = time.thread_time() - cpu  # this thread's CPU time: the robust figure on a busy machine
+    if faults is not None:  # this thread's minor page faults (memory the allocator had to map afresh)
+        result["task_minor_faults"] = _thread_minor_faults() - faults
     return result
+
+
+def _thread_minor_faults() -> int | None:
+    """Minor page faults of the calling thread so far (Linux ``getrusage(RUSAGE_THREAD)``), or None elsewhere."""
+    try:
+        import resource
+
+        return resource.getrusage(resource.RUSAGE_THREAD).ru_minflt
+    except (ImportError, AttributeError, OSError):
+        return None
 
 
 def _failed(job: FleetJob, error: str) -> dict:

@@ -118,6 +118,47 @@ def test_the_local_cluster_listens_on_loopback_only_one_thread_per_worker(client
     assert os.environ.get("MALLOC_MMAP_THRESHOLD_") is None  # the nanny's write into this process undone
 
 
+def _malloc_arenas_after_allocating() -> int:
+    """In the calling thread: allocate a frame-sized buffer, then count glibc malloc's arenas (``malloc_info``'s
+    ``<heap nr=...>`` elements; every thread that allocates gets one of its own unless MALLOC_ARENA_MAX says)."""
+    import ctypes
+    import re
+    import tempfile
+
+    libc = ctypes.CDLL("libc.so.6")
+    libc.fdopen.restype = ctypes.c_void_p
+    libc.fdopen.argtypes = [ctypes.c_int, ctypes.c_char_p]
+    libc.malloc_info.argtypes = [ctypes.c_int, ctypes.c_void_p]
+    libc.fclose.argtypes = [ctypes.c_void_p]
+    frame = np.ones((480, 640), np.float32)  # 1.2 MB: below the mmap threshold, from this thread's arena
+    fd, path = tempfile.mkstemp(suffix=".xml")
+    try:
+        stream = libc.fdopen(os.dup(fd), b"w")
+        assert libc.malloc_info(0, stream) == 0
+        libc.fclose(stream)
+        xml = Path(path).read_text()
+    finally:
+        os.close(fd)
+        os.unlink(path)
+    del frame
+    return len(re.findall(r"<heap nr=", xml))
+
+
+def test_a_task_allocates_from_the_one_malloc_arena_of_its_worker(client):
+    """MALLOC_ARENA_MAX=1 reaches glibc in the workers: a task's thread (the worker's executor thread) allocates
+    from the process's one arena, not from an arena of its own, whose heaps glibc unmaps whenever they empty."""
+    arenas = client.gather([client.submit(_malloc_arenas_after_allocating, workers=[w], pure=False)
+                            for w in client.nthreads()])
+    assert arenas == [1, 1]
+    # the count is real: a thread of this process (no MALLOC_ARENA_MAX) gets an arena of its own
+    if os.environ.get("MALLOC_ARENA_MAX") is None:
+        box = []
+        worker = threading.Thread(target=lambda: box.append(_malloc_arenas_after_allocating()))
+        worker.start()
+        worker.join()
+        assert box[0] >= 2
+
+
 def _flat(document: dict, prefix: str = "") -> dict:
     out = {}
     for key, value in document.items():
