@@ -893,10 +893,15 @@ def run_fleet(jobs: Sequence[FleetJob], out_dir: str | os.PathLike, *, client=No
         waiting = sorted(range(len(jobs)), key=lambda k: -_input_size(jobs[k].source))
         running = as_completed(loop=client.loop)
         futures: dict = {}
+        threads = {"limit": 1, "asked": -math.inf}
 
         def submit_more() -> None:
-            limit = max(1, sum(client.nthreads().values()))
-            while waiting and running.count() < limit:
+            # the cluster's threads, asked of the scheduler at most once a second (a round trip of 1.5-3 ms
+            # here, on the path from one job's end to the next one's start); workers that join or leave count
+            # within a second
+            if time.monotonic() - threads["asked"] >= 1.0:
+                threads.update(limit=max(1, sum(client.nthreads().values())), asked=time.monotonic())
+            while waiting and running.count() < threads["limit"]:
                 k = waiting.pop(0)
                 future = client.submit(task, jobs[k], str(out_dir), key=f"fleet-replay-{token}-{k}", pure=False)
                 futures[future] = jobs[k]
@@ -906,6 +911,7 @@ def run_fleet(jobs: Sequence[FleetJob], out_dir: str | os.PathLike, *, client=No
         results: dict[str, dict] = {}
         for future in running:
             job = futures.pop(future)
+            submit_more()  # the freed thread's next job first, then this one's result (a fetch from the worker)
             try:
                 result = future.result()
             except KilledWorker as exc:
@@ -915,7 +921,6 @@ def run_fleet(jobs: Sequence[FleetJob], out_dir: str | os.PathLike, *, client=No
                 result = _failed(job, _one_line(exc))
             results[job.name] = result
             future.release()
-            submit_more()
             if progress:
                 progress(result)
         wall = time.perf_counter() - submitted
