@@ -91,9 +91,9 @@ SINGLE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_N
 #: every such thread an arena of its own, built of 64 MiB mmap'ed heaps that are unmapped whenever one empties
 #: (whatever the trim threshold): a replay's frame-sized buffers were faulted in again and again, 117-560 minor
 #: page faults a 640x480 frame in the task thread against 4 in the main thread, and the first bag on a fresh
-#: executor thread cost 24.1 against 19.3 ms CPU a frame. With the one (main) arena the task thread faults as
-#: the main thread does (4 a frame; ``bench/bench_fleet.py``'s "faults" column). A worker runs one task thread,
-#: so the arena's lock has no one to wait for but Dask's event loop.
+#: executor thread cost 24.1 against 19.3 ms CPU a frame. With the one (main) arena the task thread faults
+#: 8-13 times a frame (``bench/bench_fleet.py``'s "faults" column; serial 1). A worker runs one task thread, so
+#: the arena's lock has no one to wait for but Dask's event loop.
 WORKER_ENV = {**SINGLE_THREAD_ENV, "MALLOC_TRIM_THRESHOLD_": "268435456",
               "MALLOC_MMAP_THRESHOLD_": "33554432", "MALLOC_ARENA_MAX": "1"}
 #: Dask's settings for a fleet (the LocalCluster's; ``config/dask_fleet.yaml`` for a cluster of your own):
@@ -897,8 +897,8 @@ def run_fleet(jobs: Sequence[FleetJob], out_dir: str | os.PathLike, *, client=No
 
         def submit_more() -> None:
             # the cluster's threads, asked of the scheduler at most once a second (a round trip of 1.5-3 ms
-            # here, on the path from one job's end to the next one's start); workers that join or leave count
-            # within a second
+            # here, on the path from one job's end to the next one's start): workers that join or leave count
+            # within a second (until then, after a worker died, one job may wait in another worker's queue)
             if time.monotonic() - threads["asked"] >= 1.0:
                 threads.update(limit=max(1, sum(client.nthreads().values())), asked=time.monotonic())
             while waiting and running.count() < threads["limit"]:
