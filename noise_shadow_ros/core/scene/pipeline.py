@@ -560,6 +560,12 @@ class VideoPipeline:
         self.pixel_variance: np.ndarray | None = None
         self._detector = None
         self.refresh_windows = 8
+        # the noise refresh runs on a worker thread beside the frame path (True) or on the frame that starts it
+        # (False: that frame waits for it; the same models on the same frames either way). Known defect: with
+        # backend "numba" and the worker thread, a run's labels can differ from the synchronous run's at a
+        # borderline pixel (about 1 run in 4 of a 300-frame 64x48 video; the noise estimator's state stays
+        # identical; the numpy backend does not show it); cause not yet found
+        self.refresh_beside = True
         self.base_bands = 8           # the change test's noise from the reference: one band of rows per frame
         self._base = self._base_of = self._base_key = self._camera_variance = None
         self._base_band = 0
@@ -753,7 +759,10 @@ class VideoPipeline:
             # the window a refresh reads is processed beside the frame path; its model applies from the
             # ``window``-th frame after this one (waited for there if not done: a fixed frame, so the same
             # models on the same frames in every run)
-            self._refresh_job = _refresh_worker().submit(self._refresh_noise)
+            if self.refresh_beside:
+                self._refresh_job = _refresh_worker().submit(self._refresh_noise)
+            else:                     # on this frame, applied from the same frame as one run beside it
+                self._refresh_ready = self._refresh_noise()
             self._refresh_due = self.stats.frames + self.noise_estimator.window
         elif updated and self.noise_estimator.windows % self.refresh_windows == 0:
             # keep the noise model current (thesis 6.2.1): refreshed here, applied from the same frame as a
