@@ -392,17 +392,9 @@ def _hole_fill_kernel(mask, hole_area, ry, rs, re, parent, row_start, area, bord
 
 # ------------------------------------------------------------------------------------------ shadow offsets
 @_jit
-def _offset_sums(change, shadow, ry, rs, re, parent, row_start):
-    """Per 8-connected region of ``change | shadow`` (uint8 masks, ``shadow`` already without ``change``):
-    the change and shadow pixel counts and their summed rows and columns, accumulated pixel by pixel in raster
-    order (np.bincount's order), the regions ordered as OpenCV labels them (by their first 2x2 block in block
-    raster order); returns (count, sums (regions, 6))."""
-    h, w = change.shape
-    both = np.empty((h, w), np.uint8)
-    for y in range(h):
-        for x in range(w):
-            both[y, x] = change[y, x] | shadow[y, x]
-    n = _components(both, False, True, ry, rs, re, parent, row_start)
+def _region_slots(parent, ry, rs, n, w):
+    """The regions of ``n`` union-found runs (row ``ry``, first column ``rs``) in OpenCV's label order (by their
+    first 2x2 block in block raster order): (regions, each root run's slot)."""
     key = np.full(n, np.iinfo(np.int64).max, np.int64)
     blocks_w = (w + 1) // 2
     for k in range(n):
@@ -420,6 +412,22 @@ def _offset_sums(change, shadow, ry, rs, re, parent, row_start):
     slot = np.empty(n, np.int64)
     for i in range(m):
         slot[roots[order[i]]] = i
+    return m, slot
+
+
+@_jit
+def _offset_sums(change, shadow, ry, rs, re, parent, row_start):
+    """Per 8-connected region of ``change | shadow`` (uint8 masks, ``shadow`` already without ``change``):
+    the change and shadow pixel counts and their summed rows and columns, accumulated pixel by pixel in raster
+    order (np.bincount's order), the regions ordered as OpenCV labels them (by their first 2x2 block in block
+    raster order); returns (count, sums (regions, 6))."""
+    h, w = change.shape
+    both = np.empty((h, w), np.uint8)
+    for y in range(h):
+        for x in range(w):
+            both[y, x] = change[y, x] | shadow[y, x]
+    n = _components(both, False, True, ry, rs, re, parent, row_start)
+    m, slot = _region_slots(parent, ry, rs, n, w)
     sums = np.zeros((m, 6), np.float64)
     for k in range(n):
         j = slot[_find(parent, k)]

@@ -47,6 +47,8 @@ import numpy as np
 
 from noise_shadow_ros.core.detect.kernels import AVAILABLE, _find, _jit
 
+from .kernels import _region_slots
+
 __all__ = ["AVAILABLE", "gather_rows", "select_candidates", "accumulate_umbra", "accumulate_colour", "mode_rows",
            "quantile_rows", "rms_rows", "shrunk_quantile", "shrunk_mode", "spread", "shadow_ratio_rows",
            "gaussian_weights", "pairwise_sum", "label_offset_sums", "warm_up"]
@@ -663,37 +665,34 @@ def accumulate_umbra(model, keep, logs, band_logs, scratch):
 
 
 @_jit
+def _colour_counts(hist, logs, bins, channel, prior_k, umbra_log, use_mode, window, log_deep, edges, counts,
+                   touched):
+    """One colour histogram's counts (``channel``'s log ratio over green's, offset from the prior column
+    ``prior_k``) of the rows near their bin's umbra, added to ``hist``."""
+    nh = hist.shape[1]
+    n = 0
+    for k in range(logs.shape[0]):
+        g = np.float64(logs[k, 1])
+        b = bins[k]
+        deep = np.abs(g - umbra_log[b]) <= window if use_mode else g <= log_deep
+        if not deep:
+            continue
+        j = _edge_index(edges, np.float64(logs[k, channel]) / g - prior_k[b])
+        cell = b * nh + min(max(j, 0), nh - 1)
+        if counts[cell] == 0:
+            touched[n] = cell
+            n += 1
+        counts[cell] += 1
+    _add_counts(hist, counts, touched, n)
+
+
+@_jit
 def _colour_kernel(hist_kr, hist_kb, logs, bins, umbra_log, use_mode, window, log_deep, prior_k, edges, counts,
                    touched):
-    nh = hist_kr.shape[1]
-    n_r = 0
-    for k in range(logs.shape[0]):
-        g = np.float64(logs[k, 1])
-        b = bins[k]
-        deep = np.abs(g - umbra_log[b]) <= window if use_mode else g <= log_deep
-        if not deep:
-            continue
-        j = _edge_index(edges, np.float64(logs[k, 0]) / g - prior_k[b, 0])
-        cell = b * nh + min(max(j, 0), nh - 1)
-        if counts[cell] == 0:
-            touched[n_r] = cell
-            n_r += 1
-        counts[cell] += 1
-    _add_counts(hist_kr, counts, touched, n_r)
-    n_b = 0
-    for k in range(logs.shape[0]):
-        g = np.float64(logs[k, 1])
-        b = bins[k]
-        deep = np.abs(g - umbra_log[b]) <= window if use_mode else g <= log_deep
-        if not deep:
-            continue
-        j = _edge_index(edges, np.float64(logs[k, 2]) / g - prior_k[b, 1])
-        cell = b * nh + min(max(j, 0), nh - 1)
-        if counts[cell] == 0:
-            touched[n_b] = cell
-            n_b += 1
-        counts[cell] += 1
-    _add_counts(hist_kb, counts, touched, n_b)
+    _colour_counts(hist_kr, logs, bins, 0, prior_k[:, 0], umbra_log, use_mode, window, log_deep, edges, counts,
+                   touched)
+    _colour_counts(hist_kb, logs, bins, 2, prior_k[:, 1], umbra_log, use_mode, window, log_deep, edges, counts,
+                   touched)
 
 
 def accumulate_colour(model, logs, bins, umbra_log, scratch):
@@ -749,23 +748,7 @@ def _label_region_sums(labels, both, words, change_value, shadow_value, ry, rs, 
                 i += 1
             else:
                 j += 1
-    key = np.full(n, np.iinfo(np.int64).max, np.int64)
-    blocks_w = (w + 1) // 2
-    for k in range(n):
-        root = _find(parent, k)
-        first = (ry[k] // 2) * blocks_w + rs[k] // 2
-        if first < key[root]:
-            key[root] = first
-    roots = np.empty(n, np.int64)
-    m = 0
-    for k in range(n):
-        if parent[k] == k:
-            roots[m] = k
-            m += 1
-    order = np.argsort(key[roots[:m]])
-    slot = np.empty(n, np.int64)
-    for i in range(m):
-        slot[roots[order[i]]] = i
+    m, slot = _region_slots(parent, ry, rs, n, w)
     sums = np.zeros((m, 6), np.float64)
     for k in range(n):
         j = slot[_find(parent, k)]
